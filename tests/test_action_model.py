@@ -157,3 +157,41 @@ def test_every_architecture_file_builds_and_predicts(name):
         z, _ = m.embed(s, g)
     assert a.shape == (2, 5) and z.shape == (2, cfg.latent_dim)
     assert m.embedding.state_net.out_dim == cfg.local_dim + cfg.global_dim
+
+
+def test_centred_model_is_translation_equivariant():
+    """Moving both clouds by t moves the predicted grasp point by t and leaves rz and d alone."""
+    from dataclasses import replace
+
+    from pipeline.world.base import ACTION_BOUNDS
+
+    torch.manual_seed(0)
+    m = create_model(replace(TINY, centre=True)).eval()
+    lift = torch.tensor([0.0, 0.0, 0.04])  # mid-height, so no clamping at the bounds
+    s, g = (c + lift for c in _clouds())
+    t = torch.tensor([0.01, -0.005, 0.004])
+    with torch.no_grad():
+        a0, a1 = m(s, g), m(s + t, g + t)
+    half_range = torch.tensor([(ACTION_BOUNDS[k][1] - ACTION_BOUNDS[k][0]) / 2 for k in "xyz"])
+    assert torch.allclose(a1[:, :3] - a0[:, :3], t / half_range, atol=1e-5)
+    assert torch.allclose(a1[:, 3:], a0[:, 3:], atol=1e-5)
+    # the grasp point stays within offset_range of the state centroid (normalised units)
+    from pipeline.action_model.model import normalized_centroid
+
+    assert ((a0[:, :3] - normalized_centroid(s)).abs() <= m.cfg.offset_range + 1e-6).all()
+
+
+def test_centred_frozen_training_uses_the_anchor():
+    """The latent path (DM frozen) and the cloud path give the same action for a centred model."""
+    from dataclasses import replace
+
+    from pipeline.action_model.train import state_anchors
+
+    m = create_model(replace(TINY, centre=True)).eval()
+    s, g = _clouds()
+    with torch.no_grad():
+        z, _ = m.embed(s, g)
+        via_latent = m.action_from_latent(z, torch.as_tensor(state_anchors(s.numpy())))
+        assert torch.allclose(via_latent, m(s, g), atol=1e-6)
+    with pytest.raises(ValueError, match="anchor"):
+        m.action_from_latent(z)

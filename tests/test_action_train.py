@@ -120,6 +120,13 @@ def test_table1_debug_writes_every_row(tmp_path):
     assert all(float(r["test_mse"]) >= 0 for r in rows)
     md = (out / "table1.md").read_text()
     assert "DEBUG RUN" in md and "sculpt train table1 --debug" in md
+    # per-dimension test errors: the five dimensions average to the row's test MSE
+    import json
+
+    rec = [json.loads(line) for line in (tmp_path / "work" / "results.jsonl").read_text().splitlines()]
+    for r in rec:
+        assert len(r["test_mse_dims"]) == 5 and np.isclose(np.mean(r["test_mse_dims"]), r["test_mse"])
+    assert "Test MSE per action dimension" in md
     # a second run reuses everything recorded (no retraining): the results file does not grow
     n = len((tmp_path / "work" / "results.jsonl").read_text().splitlines())
     run_table1(cfg, debug=True, progress=False)

@@ -34,6 +34,14 @@ def mse(pred: np.ndarray, target: np.ndarray) -> float:
     return float(((pred - target) ** 2).mean()) if pred.size else float("nan")
 
 
+def mse_per_dim(pred: np.ndarray, target: np.ndarray) -> list[float]:
+    """Mean squared error of each of the 5 action dimensions (x, y, z, rz, d): (B, 5) x 2 -> 5 floats."""
+    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
+    if pred.shape != target.shape:
+        raise ValueError(f"prediction {pred.shape} and target {target.shape} differ")
+    return [float(v) for v in ((pred - target) ** 2).mean(0)] if len(pred) else [float("nan")] * 5
+
+
 @dataclass
 class GoalConfig:
     """The synthetic-goal experiment."""

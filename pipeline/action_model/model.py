@@ -42,6 +42,11 @@ class ModelConfig:
     coord_scale: float = 20.0  # metres -> model units (1 / 0.05 m), applied to every input feature
     dropout: float = 0.0  # dropout in the action MLP
     ft_reg: float = 0.001  # weight of PointNet's feature-transform orthogonality penalty
+    # Translation-equivariant variant: both clouds are expressed in the frame of the state cloud's centroid
+    # (so the network sees the shape and its change, not where the clay lies on the table) and the grasp
+    # point is predicted as an offset from that centroid, at most offset_range (normalised units) away.
+    centre: bool = False
+    offset_range: float = 1.0  # 1.0: anywhere in the action box (the full clay can be 12 cm wide)
 
 
 def list_models() -> list[str]:
@@ -97,6 +102,8 @@ class SiameseEmbedding(nn.Module):
         """state, goal: (B, N, C) metres -> per-point embeddings (B, N, local+global) each, and the
         feature-transform penalty (scalar)."""
         s = self.cfg.coord_scale
+        if self.cfg.centre:
+            state, goal = centre_on_state(state, goal)
         fs, ts = self.state_net(state * s)
         fg, tg = self.goal_net(goal * s)
         reg = feature_transform_regularizer(ts) + feature_transform_regularizer(tg)
@@ -110,6 +117,23 @@ class SiameseEmbedding(nn.Module):
         hs, hg = self.cross(self.pre(fs), self.pre(fg))
         pooled = torch.cat([hs.max(dim=1).values, hg.max(dim=1).values], dim=1)  # (B, 2 * attn_dim)
         return self.project(pooled), reg
+
+
+def centre_on_state(state: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Subtract the state cloud's xyz centroid from the xyz channels of both clouds (B, N, C); further
+    channels (flow displacements) are vectors and stay as they are."""
+    c = state[..., :3].mean(dim=1, keepdim=True)
+    shift = lambda x: torch.cat([x[..., :3] - c, x[..., 3:]], dim=-1)  # noqa: E731
+    return shift(state), shift(goal)
+
+
+def normalized_centroid(state: torch.Tensor) -> torch.Tensor:
+    """(B, N, C) metres -> the xyz centroid in normalised action units (B, 3), by ACTION_BOUNDS."""
+    from pipeline.world.base import ACTION_BOUNDS
+
+    lo = torch.tensor([ACTION_BOUNDS[k][0] for k in "xyz"], dtype=state.dtype, device=state.device)
+    hi = torch.tensor([ACTION_BOUNDS[k][1] for k in "xyz"], dtype=state.dtype, device=state.device)
+    return 2.0 * (state[..., :3].mean(dim=1) - lo) / (hi - lo) - 1.0
 
 
 def _mlp(sizes: list[int], dropout: float = 0.0) -> nn.Sequential:
@@ -165,10 +189,25 @@ class ActionModel(nn.Module):
         z, reg = self.embed(state, goal)
         return self.distance_head(z).squeeze(1), reg
 
+    def anchor(self, state: torch.Tensor) -> torch.Tensor | None:
+        """What the action head's xyz is relative to: the state centroid (B, 3), normalised, when
+        cfg.centre; else None (absolute)."""
+        return normalized_centroid(state) if self.cfg.centre else None
+
+    def action_from_latent(self, z: torch.Tensor, anchor: torch.Tensor | None = None) -> torch.Tensor:
+        """Latent (B, L) [and anchor (B, 3)] -> normalised grasp (B, 5) in [-1, 1]."""
+        out = self.action_head(z)
+        if not self.cfg.centre:
+            return torch.tanh(out)
+        if anchor is None:
+            raise ValueError("a centred model needs the anchor (normalised state centroid) of each item")
+        xyz = torch.clamp(anchor + self.cfg.offset_range * torch.tanh(out[:, :3]), -1.0, 1.0)
+        return torch.cat([xyz, torch.tanh(out[:, 3:])], dim=1)
+
     def predict_action(self, state: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, N, C) x 2 -> normalised grasp (B, 5) in [-1, 1] (x, y, z, rz, d), penalty."""
         z, reg = self.embed(state, goal)
-        return torch.tanh(self.action_head(z)), reg
+        return self.action_from_latent(z, self.anchor(state)), reg
 
     def forward(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """(B, N, C) state and sub-goal clouds, metres -> (B, 5) normalised grasps."""

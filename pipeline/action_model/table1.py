@@ -22,8 +22,9 @@ import numpy as np
 from pipeline.common.config import to_dict
 from pipeline.common.errors import InputError
 from pipeline.common.io import append_jsonl, read_jsonl, write_json
+from pipeline.world.base import ACTION_KEYS
 
-from .evaluate import GoalConfig, mse
+from .evaluate import GoalConfig, mse, mse_per_dim
 from .representation import REPRESENTATIONS, check_representation
 from .train import MODES, ActionConfig, PretrainConfig
 
@@ -157,7 +158,9 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
             for split in ("val", "test"):
                 part = ds.part(split)
                 s, g = dataset_inputs(part, rep if rep != "-" else "cluster", n_points, work / "cache")
-                row[f"{split}_mse"] = mse(policy.predict(s, g), part.actions_normalized())
+                pred, target = policy.predict(s, g), part.actions_normalized()
+                row[f"{split}_mse"] = mse(pred, target)
+                row[f"{split}_mse_dims"] = mse_per_dim(pred, target)
             res.add_mse(row)
         if cases is None:
             return
@@ -203,6 +206,8 @@ def aggregate(res: _Results, cfg: Table1Config) -> list[dict]:
         for k in ("cd", "emd", "hd"):
             row[k], row[f"{k}_std"] = _mean_std([r[k] for r in grows])
         row["moved_toward_goal"] = float(np.mean([r["moved"] for r in grows])) if grows else float("nan")
+        dims = [r["test_mse_dims"] for r in mrows if r.get("test_mse_dims")]  # rows recorded before had none
+        row["_test_mse_dims"] = np.mean(dims, axis=0).tolist() if dims else None
         row["_runs"] = len(grows)
         row["_clamped"] = int(sum(r.get("clamped", False) for r in grows))
         row["_no_contact"] = int(sum(not r.get("contact", True) for r in grows))
@@ -275,5 +280,15 @@ def write_report(out: Path, rows: list[dict], cfg: Table1Config, res: _Results, 
     if any(r["_runs"] for r in rows):
         lines.append(f"- Executed grasps clamped to the world's limits: {clamped}; grasps that touched no clay: "
                      f"{no_contact} (of {sum(r['_runs'] for r in rows)} runs).")
+    if any(r["_test_mse_dims"] for r in rows):
+        lines += ["", "## Test MSE per action dimension (x1e-2, mean over seeds)", "",
+                  "Which parts of the grasp each model recovers; for uniform random actions each is about 33 + "
+                  "the square of the dimension's mean action.", "",
+                  "| Representation | Model | " + " | ".join(ACTION_KEYS) + " |",
+                  "| --- | --- |" + " --- |" * len(ACTION_KEYS)]
+        for r in rows:
+            if r["_test_mse_dims"]:
+                lines.append(f"| {r['representation']} | {r['model']} | "
+                             + " | ".join(_fmt(v, 1e-2) for v in r["_test_mse_dims"]) + " |")
     lines += ["", "Columns of table1.csv are in SI units (metres); this page scales them as the paper does.", ""]
     (out / "table1.md").write_text("\n".join(lines))

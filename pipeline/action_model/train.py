@@ -10,6 +10,7 @@ last.pt (to resume) and best.pt (lowest validation loss: the one evaluated), eac
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -99,7 +100,7 @@ def dataset_inputs(ds, representation: str, n_points: int, cache_dir: str | Path
         out = make_inputs(representation, ds, n_points)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f".{path.stem}.tmp.npz")
+            tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")  # two table1 processes may share a cache
             np.savez(tmp, state=out[0], goal=out[1])
             tmp.replace(path)
     if len(_INPUT_MEMO) > 32:
@@ -220,12 +221,22 @@ def _distance_loss(model, state, goal, target):
     return mse + model.cfg.ft_reg * reg, {"mse": float(mse.detach())}
 
 
-def _latent_action_loss(model, z, target):
-    """Action loss from precomputed latents (DM frozen: the embedding is fixed, so z is too)."""
+def _latent_action_loss(model, z, anchor, target):
+    """Action loss from precomputed latents (DM frozen: the embedding is fixed, so z is too); anchor is
+    the normalised state centroid (B, 3) a centred model predicts the grasp point from."""
+    mse = ((model.action_from_latent(z, anchor) - target) ** 2).mean()
+    return mse, {"mse": float(mse.detach())}
+
+
+def state_anchors(state: np.ndarray) -> np.ndarray:
+    """(T, N, C) model inputs -> (T, 3) float32 normalised xyz centroids (the anchors of a centred model)."""
     import torch
 
-    mse = ((torch.tanh(model.action_head(z)) - target) ** 2).mean()
-    return mse, {"mse": float(mse.detach())}
+    from .model import normalized_centroid
+
+    if len(state) == 0:
+        return np.zeros((0, 3), np.float32)
+    return normalized_centroid(torch.as_tensor(np.asarray(state, np.float32))).numpy()
 
 
 def _action_loss(model, state, goal, target):
@@ -346,9 +357,9 @@ def train_actions(cfg: ActionConfig, out: str | Path, *, resume: bool = False, d
     if cfg.mode == "frozen":  # the frozen embedding maps each input to a fixed latent: embed once, train the MLP
         from .baselines import embed_batches
 
-        train = (embed_batches(model, s_tr, g_tr), tr.actions_normalized())
+        train = (embed_batches(model, s_tr, g_tr), state_anchors(s_tr), tr.actions_normalized())
         val = (embed_batches(model, s_va, g_va) if len(va) else np.zeros((0, model.cfg.latent_dim), np.float32),
-               va.actions_normalized())
+               state_anchors(s_va), va.actions_normalized())
         loss_fn = _latent_action_loss
     else:
         train = (s_tr, g_tr, tr.actions_normalized())
