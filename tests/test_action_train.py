@@ -159,3 +159,13 @@ def test_dm_learns_toy_grasps_better_than_the_mean_and_random(tmp_path):
     dm = mse(DirectPolicy.from_checkpoint(best).predict(s, g), y)
     mean = mse(np.broadcast_to(ds.part("train").actions_normalized().mean(0), y.shape), y)
     assert dm < 0.8 * mean and dm < 0.2 * mse(RandomPolicy(0).predict(s), y)
+
+
+def test_region_points_is_the_voronoi_cell_of_the_selected_centroid():
+    from pipeline.action_model.evaluate import region_points
+
+    centroids = np.array([[0.0, 0.0, 0.0], [0.02, 0.0, 0.0]])
+    clay = np.array([[0.001, 0, 0], [0.009, 0, 0], [0.011, 0, 0], [0.03, 0, 0]])
+    assert np.allclose(region_points(clay, centroids, 0)[:, 0], [0.001, 0.009])
+    assert np.allclose(region_points(clay, centroids, 1)[:, 0], [0.011, 0.03])
+    assert len(region_points(clay[:2], centroids, 1)) == 2  # the clay left the region: all of it

@@ -6,7 +6,11 @@ initialisation, the clay is built in a fresh world and perceived; a random modif
 (the modification API) makes the sub-goal. Every policy then starts from the same snapshot, predicts a
 grasp for (selected cluster, sub-goal cluster), the grasp is executed, and the result is perceived.
 Reported per run: CD, EMD, HD (metres) between the sub-goal's complete cloud and the result's, and
-whether the selected region moved toward its sub-goal (its CD to the sub-goal cluster fell).
+whether the selected region moved toward its sub-goal: the region is the part of the perceived clay
+nearest the selected cluster's centroid among the case's centroids (the same rule before and after,
+each from one perception), and it moved when its CD to the sub-goal cluster fell. Comparing the
+re-clustered cluster after the grasp with the original one instead would charge every grasp the
+change of k-means membership between two perceptions, which exceeds what one grasp changes.
 A predicted grasp is clamped to what the world can execute (z at or above the plates' table
 clearance, d below the open width), as a robot's safety limits would; clamps are counted.
 """
@@ -113,6 +117,15 @@ def _distances(a: np.ndarray, b: np.ndarray, n: int) -> dict:
     return {"cd": chamfer(a, b), "emd": emd(a, b), "hd": hausdorff(a, b)}
 
 
+def region_points(clay: np.ndarray, centroids: np.ndarray, k: int) -> np.ndarray:
+    """The points of ``clay`` (M, 3) whose nearest of ``centroids`` (K, 3) is number ``k`` (the whole clay
+    if none is, which only happens when the clay has left the region entirely)."""
+    clay = np.asarray(clay, np.float64)
+    near = np.argmin(((clay[:, None, :] - np.asarray(centroids, np.float64)[None]) ** 2).sum(-1), axis=1)
+    pts = clay[near == k]
+    return pts if len(pts) else clay
+
+
 def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCase, world, cfg: GoalConfig,
                        seed: int) -> dict:
     """Restore the case's world, predict and execute one grasp, and measure the result."""
@@ -126,12 +139,16 @@ def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCas
     after = perceive_clusters(world, seed=seed, previous=case.perceived)
     res = np.asarray(after.clusters, np.float32)
     m = match_cluster(res.mean(1), case.clusters[case.selected].mean(0))
-    before_cd = chamfer(case.clusters[case.selected], case.subgoal[case.selected])
-    after_cd = chamfer(res[m], case.subgoal[case.selected])
+    target = case.subgoal[case.selected]
+    centroids = case.clusters.mean(1)
+    region_before = chamfer(region_points(np.asarray(case.perceived.clay), centroids, case.selected), target)
+    region_after = chamfer(region_points(np.asarray(after.clay), centroids, case.selected), target)
     out = _distances(case.subgoal.reshape(-1, 3), res.reshape(-1, 3), cfg.distance_points)
     out.update(shape=case.shape, init=case.init, grasp=grasp.to_dict(), clamped=bool(clamped),
                contact=bool((getattr(world, "last_action", None) or {}).get("contact", True)),
-               cluster_cd_before=before_cd, cluster_cd_after=after_cd, moved=bool(after_cd < before_cd))
+               region_cd_before=region_before, region_cd_after=region_after,
+               cluster_cd_before=chamfer(case.clusters[case.selected], target), cluster_cd_after=chamfer(res[m], target),
+               moved=bool(region_after < region_before))
     return out
 
 

@@ -34,6 +34,8 @@ def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool) -> None:
     p.add_argument("--out", help="trial directory to write (must not already hold a trial)")
     p.add_argument("--resume", metavar="DIR", help="continue the trial in DIR with its own config")
     add_world_options(p, default_preset="ci")
+    p.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
+                   help="world preset override, e.g. placement_error=0.002 or material.yield_stress=2000; repeatable")
     p.add_argument("--prior", default="templates", help="text-to-shape prior: templates or point_e")
     p.add_argument("--max-refine-steps", type=int, default=6, help="refinement grasps at most (default 6)")
     if pipeline:
@@ -51,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run, source="pipeline")
     o = sub.add_parser("oracle", help="one trial of the oracle sculptor (explicit 3D goal, grasp search)")
     _add_trial_options(o, pipeline=False)
-    o.add_argument("--candidates", type=int, default=6, help="candidate grasps tried per refinement step")
+    o.add_argument("--candidates", type=int, default=8, help="candidate grasps tried per refinement step (default 8)")
     o.set_defaults(func=_run, source="oracle")
     t = sub.add_parser("trials", help="many trials: prompts x seeds x sources, on local processes or Ray")
     t.add_argument("--prompt", action="append", default=[], help="a prompt of the grid; repeatable")
@@ -62,9 +64,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                                                "(instead of the grid)")
     t.add_argument("--out", required=True, help="batch folder: one trial folder per trial, summary.csv, trials.json")
     t.add_argument("--preset", default="ci", help="world preset of every trial: ci, default or fine")
+    t.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
+                   help="world preset override of every trial (as for `sculpt run`); repeatable")
     t.add_argument("--executor", default="local", help="trial executor: local (processes, default) or ray")
     t.add_argument("--workers", type=int, default=None,
                    help="trials at once (local: default 1; ray: default every CPU Ray has)")
+    t.add_argument("--trials-per-worker", type=int, default=4,
+                   help="trials a worker process runs before it is replaced (default 4; 1: a fresh process each)")
     t.add_argument("--address", help="ray: address of a running Ray cluster (default: start a local Ray)")
     t.add_argument("--prior", default="templates", help="text-to-shape prior: templates or point_e")
     t.add_argument("--max-refine-steps", type=int, default=6, help="refinement grasps at most (default 6)")
@@ -72,7 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE", help="backend option; repeatable")
     t.add_argument("--action-model", metavar="CKPT", help="pipeline trials: grasp model checkpoint "
                                                           "(default as for `sculpt run`)")
-    t.add_argument("--candidates", type=int, default=6, help="oracle trials: candidate grasps per refinement step")
+    t.add_argument("--candidates", type=int, default=8, help="oracle trials: candidate grasps per refinement step (default 8)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_trials)
     i = sub.add_parser("import", help="recorded captures of a real sculptor or robot into a trial directory")
@@ -94,7 +100,7 @@ def _config_from_args(args: argparse.Namespace):
     if not args.prompt:
         raise InputError("--prompt is required (or --resume DIR)")
     kw = dict(prompt=args.prompt, seed=args.seed, preset=args.preset, source=args.source, prior=args.prior,
-              max_refine_steps=args.max_refine_steps)
+              max_refine_steps=args.max_refine_steps, world=dict(parse_override(o) for o in args.world))
     if args.source == "pipeline":
         model = args.action_model or (default_action_model() if args.max_refine_steps > 0 else None)
         kw.update(llm=args.llm, llm_options=dict(parse_override(t) for t in args.llm_option), action_model=model)
@@ -143,7 +149,8 @@ def _trials(args: argparse.Namespace) -> int:
         sources = [s.strip() for s in args.sources.split(",") if s.strip()]
         specs = grid(args.prompt, parse_seeds(args.seeds), sources)
     workers = args.workers if args.workers is not None else (0 if args.executor == "ray" else 1)
-    cfg = BatchConfig(trials=specs, preset=args.preset, executor=args.executor, workers=workers,
+    cfg = BatchConfig(trials=specs, preset=args.preset, world=dict(parse_override(o) for o in args.world),
+                      executor=args.executor, workers=workers, trials_per_worker=args.trials_per_worker,
                       address=args.address, llm=args.llm, llm_options=dict(parse_override(o) for o in args.llm_option),
                       prior=args.prior, max_refine_steps=args.max_refine_steps,
                       action_model=args.action_model or (default_action_model() if args.max_refine_steps > 0 else None),

@@ -55,23 +55,27 @@ class BatchConfig:
 
     trials: list = field(default_factory=list)  # TrialSpec (or dicts with prompt, seed, source)
     preset: str = "ci"  # clay-world preset of every trial
+    world: dict = field(default_factory=dict)  # dotted overrides of the preset, every trial
     executor: str = "local"  # trial executor: local (process pool) or ray
     workers: int = 1  # local: processes at once; ray: 0 means as many as Ray has CPUs
+    # trials a worker process runs before it is replaced: later trials reuse its imports and its Taichi
+    # runtime and kernels (seconds per trial); the bound caps what a process accumulates over trials
+    trials_per_worker: int = 4
     address: str | None = None  # ray: the cluster's address; None starts a local Ray
     llm: str = "rule"  # pipeline trials: LLM backend
     llm_options: dict = field(default_factory=dict)  # pipeline trials: backend options
     prior: str = "templates"  # text-to-shape prior
     action_model: str | None = None  # pipeline trials: grasp model checkpoint
     max_refine_steps: int = 6  # refinement grasps at most, every trial
-    oracle_candidates: int = 6  # oracle trials: candidate grasps per refinement step
+    oracle_candidates: int = 8  # oracle trials: candidate grasps per refinement step
 
     def __post_init__(self):
         self.trials = [t if isinstance(t, TrialSpec) else TrialSpec(**t) for t in self.trials]
 
     def trial_config(self, spec: TrialSpec) -> TrialConfig:
         """The TrialConfig of one trial of the batch."""
-        kw = dict(prompt=spec.prompt, seed=int(spec.seed), preset=self.preset, source=spec.source,
-                  prior=self.prior, max_refine_steps=int(self.max_refine_steps))
+        kw = dict(prompt=spec.prompt, seed=int(spec.seed), preset=self.preset, world=dict(self.world),
+                  source=spec.source, prior=self.prior, max_refine_steps=int(self.max_refine_steps))
         if spec.source == "pipeline":
             kw.update(llm=self.llm, llm_options=dict(self.llm_options), action_model=self.action_model)
         else:
@@ -85,6 +89,9 @@ class BatchConfig:
             raise InputError("the batch has no trials (give --prompt or --file)", field="trials")
         if int(self.workers) < 0 or (self.executor == "local" and int(self.workers) < 1):
             raise InputError("workers must be 1 or more", field="workers", value=self.workers)
+        if int(self.trials_per_worker) < 1:
+            raise InputError("trials_per_worker must be 1 or more", field="trials_per_worker",
+                             value=self.trials_per_worker)
         names: dict[str, TrialSpec] = {}
         for spec in self.trials:
             if spec.source not in SOURCES:
@@ -251,13 +258,14 @@ EXECUTORS: Registry[Executor] = Registry("trial executor")
 
 @EXECUTORS.register("local")
 def local_executor(jobs: list[dict], cfg: BatchConfig) -> Iterator[dict]:
-    """Each trial in a fresh process ('spawn', one task per child), ``cfg.workers`` at once; results
-    come back as trials finish."""
+    """Trials in ``cfg.workers`` spawned processes at once, each replaced after ``cfg.trials_per_worker``
+    trials; results come back as trials finish."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, int(cfg.workers)), mp_context=ctx, max_tasks_per_child=1) as pool:
+    with ProcessPoolExecutor(max_workers=max(1, int(cfg.workers)), mp_context=ctx,
+                             max_tasks_per_child=int(cfg.trials_per_worker)) as pool:
         threads = threads_per_trial(cfg.workers)
         futures = {pool.submit(run_job, {**j, "threads": threads}): j for j in jobs}
         for fut in as_completed(futures):
@@ -271,7 +279,8 @@ def local_executor(jobs: list[dict], cfg: BatchConfig) -> Iterator[dict]:
 
 @EXECUTORS.register("ray")
 def ray_executor(jobs: list[dict], cfg: BatchConfig) -> Iterator[dict]:
-    """One Ray task (1 CPU) per trial on a local Ray (``address`` None) or the cluster at ``address``.
+    """One Ray task (1 CPU) per trial on a local Ray (``address`` None) or the cluster at ``address``;
+    a Ray worker process runs up to ``cfg.trials_per_worker`` trials before it is replaced.
 
     The trial folders must be on storage every Ray node sees (a local Ray always does).
     """
@@ -286,7 +295,7 @@ def ray_executor(jobs: list[dict], cfg: BatchConfig) -> Iterator[dict]:
         ray.init(include_dashboard=False, log_to_driver=False, ignore_reinit_error=True, **kw)
         started = True
     try:
-        remote = ray.remote(num_cpus=1, max_calls=1)(run_job)
+        remote = ray.remote(num_cpus=1, max_calls=int(cfg.trials_per_worker))(run_job)
         pending = {remote.remote({**j, "threads": 1}): j for j in jobs}  # each task holds 1 CPU
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)

@@ -12,6 +12,7 @@ class TrialConfig:
     prompt: str = ""  # the text goal, e.g. 'X' or 'a tall line'
     seed: int = 0  # fixes every random choice (world sampling, camera noise, perception, models)
     preset: str = "ci"  # clay-world preset: ci, default or fine
+    world: dict = field(default_factory=dict)  # dotted overrides of the preset, e.g. {"placement_error": 0.002}
     source: str = "pipeline"  # 'pipeline' (the paper's method) or 'oracle' (explicit 3D goal)
     llm: str = "rule"  # LLM backend (pipeline.llm registry): rule, openai, gemini, gguf, replay
     llm_options: dict = field(default_factory=dict)  # options of the backend (base_url, model, ...)
@@ -23,8 +24,8 @@ class TrialConfig:
     final_px: tuple = (224, 512)  # image sizes of the final views (CLIP, raters)
     step_px: int = 224  # image size of the per-step views
     # oracle only: candidate grasps tried per refinement step and the improvement that counts
-    oracle_candidates: int = 6
-    oracle_min_gain: float = 0.02  # relative decrease of the distance to the goal needed to act
+    oracle_candidates: int = 8
+    oracle_min_gain: float = 0.01  # relative decrease of the distance to the goal needed to act
 
     def __post_init__(self):
         # stored configs come back from JSON with lists; keep one form so that configs compare equal
@@ -40,6 +41,8 @@ class TrialConfig:
         from pipeline.common.io import dumps
 
         given = json.loads(dumps(asdict(self)))
+        # a field added after the trial was written counts as its default (the behaviour it ran with)
+        stored = {**json.loads(dumps(asdict(type(self)()))), **stored}
         return sorted(k for k in set(stored) | set(given) if stored.get(k) != given.get(k))
 
     def validate(self) -> "TrialConfig":
@@ -53,6 +56,9 @@ class TrialConfig:
         if self.preset not in preset_names():
             raise InputError(f"unknown world preset. Available: {', '.join(preset_names())}", field="preset",
                              value=self.preset)
+        from pipeline.world.config import load_preset
+
+        load_preset(self.preset, dict(self.world))  # bad override: InputError naming the field
         if self.source not in ("pipeline", "oracle"):
             raise InputError("source must be 'pipeline' or 'oracle'", field="source", value=self.source)
         if int(self.max_refine_steps) < 0:

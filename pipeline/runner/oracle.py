@@ -24,6 +24,8 @@ from .config import TrialConfig
 from .steps import Timings
 
 GOAL_POINTS = 1024  # points of the goal and of the clay compared by the search
+# (turn of the closing axis from across the local major axis, fingertip distance / local width) per region
+SQUEEZES = ((math.pi / 2, 0.85), (math.pi / 2, 0.7), (0.0, 0.85), (math.pi / 4, 0.8))
 
 
 def goal_cloud(cfg: TrialConfig):
@@ -66,7 +68,7 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
     order = np.argsort(-excess)
     centres: list[np.ndarray] = []
     for i in order:  # well-separated worst points
-        if excess[i] <= 1e-4 or len(centres) >= max(1, n // 3):
+        if excess[i] <= 1e-4 or len(centres) >= max(1, math.ceil(n / len(SQUEEZES))):
             break
         if all(np.linalg.norm(pts[i, :2] - c[:2]) > 0.008 for c in centres):
             centres.append(pts[i])
@@ -81,13 +83,16 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
         near = pts[np.linalg.norm(pts[:, :2] - c[:2], axis=1) < 0.01]
         cov = np.cov((near[:, :2] - near[:, :2].mean(0)).T) if len(near) > 3 else np.eye(2)
         w, v = np.linalg.eigh(cov)
-        major = math.atan2(v[1, 1], v[0, 1])  # squeeze across the local major axis
-        for rz in (major + math.pi / 2, major, major + math.pi / 4):
-            rz = wrap_rz(rz + rng.normal(0, 0.05))
-            width = local_width(pts, c, rz)
-            d = float(np.clip(0.6 * width, lo["d"], min(hi["d"], 0.999 * d_max)))
+        major = math.atan2(v[1, 1], v[0, 1])
+        # mostly gentle squeezes across the local major axis: the coarse shape is near its goal, and a
+        # deep squeeze moves more clay out of the goal than back in
+        for turn, fraction in SQUEEZES:
+            rz = wrap_rz(major + turn + rng.normal(0, 0.05))
             z = float(np.clip(near[:, 2].mean() if len(near) else c[2], z_min + 1e-4, hi["z"]))
-            g = Grasp(float(np.clip(c[0], lo["x"], hi["x"])), float(np.clip(c[1], lo["y"], hi["y"])), z, rz, d)
+            x, y = float(np.clip(c[0], lo["x"], hi["x"])), float(np.clip(c[1], lo["y"], hi["y"]))
+            width = local_width(pts, np.array([x, y, z]), rz)  # where the plates will close
+            d = float(np.clip(fraction * width, lo["d"], min(hi["d"], 0.999 * d_max)))
+            g = Grasp(x, y, z, rz, d)
             out.append(g)
             if len(out) >= n:
                 return out

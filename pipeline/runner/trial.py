@@ -59,9 +59,10 @@ def config_of_trial(out: str | Path) -> TrialConfig:
 
 def make_world(cfg: TrialConfig):
     """The clay world of a trial (the simulator; a robot would be chosen here)."""
+    from pipeline.world.config import load_preset
     from pipeline.world.sim import SimWorld
 
-    return SimWorld(cfg.preset, seed=cfg.seed)
+    return SimWorld(load_preset(cfg.preset, dict(cfg.world)) if cfg.world else cfg.preset, seed=cfg.seed)
 
 
 def _iterations(writer: TrialWriter) -> list[dict]:

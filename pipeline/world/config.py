@@ -76,6 +76,9 @@ class WorldConfig:
     max_balls: int = 125  # capacity (the 5 x 5 x 5 placement grid)
     drop_gap: float = 0.0005  # m, a ball starts this far above what it will rest on
     settle_time: float = 0.03  # s, simulated after a ball is released
+    # m, std of each ball's horizontal landing offset from its cell centre (a robot's or a hand's placing
+    # error; 0: exactly on the centre). Offsets are drawn from the world's seeded ball stream, cut at 2 std.
+    placement_error: float = 0.0
     substeps_per_launch: int = 100  # MPM substeps per kernel launch; divergence (NaN, escape) is checked after each
     arch: str = "cpu"  # Taichi arch: cpu, cuda, vulkan, metal, gpu (the kernel is serial: a GPU gains nothing yet)
 
@@ -111,6 +114,9 @@ class WorldConfig:
             raise InputError("must be in [0, 0.5)", file=source, field="material.poisson_ratio", value=m.poisson_ratio)
         if not (isinstance(self.grid_n, int) and 8 <= self.grid_n <= 512):
             raise InputError("must be an integer in 8..512", file=source, field="grid_n", value=self.grid_n)
+        if not (isinstance(self.placement_error, (int, float)) and 0 <= self.placement_error <= 0.005):
+            raise InputError("must be in [0, 0.005] m (a third of a cell)", file=source, field="placement_error",
+                             value=self.placement_error)
         if self.particles_per_ball < 8:
             raise InputError("must be 8 or more", file=source, field="particles_per_ball", value=self.particles_per_ball)
         cfl = self.dt * m.wave_speed() / self.dx

@@ -76,13 +76,17 @@ class SimWorld(ClayWorld):
     # --- ClayWorld ------------------------------------------------------------------------------
     def place_ball(self, cell) -> None:
         """Drop a 1.5 cm ball above cell (i, j, k): it is released just above whatever lies under the cell's
-        centre (clay, else the table) and falls and settles for ``config.settle_time`` seconds."""
+        centre (clay, else the table), off the centre by ``config.placement_error`` (std, m), and falls
+        and settles for ``config.settle_time`` seconds."""
         cell = check_cell(cell)
         cfg = self.config
         if len(self.balls) >= cfg.max_balls:
             raise InputError(f"the world holds at most {cfg.max_balls} balls", field="cell", value=list(cell))
         t0 = time.perf_counter()
-        centre = cell_center(cell)
+        centre = np.asarray(cell_center(cell), dtype=np.float64)
+        if cfg.placement_error > 0:  # drawn only when set, so exact placement keeps its random stream
+            err = cfg.placement_error
+            centre[:2] += np.clip(self._ball_rng.normal(0.0, err, size=2), -2 * err, 2 * err)
         z = drop_height(self.particles(), centre[:2], radius=BALL_RADIUS, gap=cfg.drop_gap)
         drop = np.array([centre[0], centre[1], z])
         pts = sample_ball(self._ball_rng, cfg.particles_per_ball) + drop.astype(np.float32)
