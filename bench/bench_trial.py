@@ -6,9 +6,12 @@ Its split comes from the trial's own stage timings (trial.json): planning_s, pla
 perception_s, rendering_s, oracle_search_s (the oracle's candidate grasps on world copies),
 writing_s. Stages a trial did not go through (the oracle has no planner) are left out.
 
-trials_ray_speedup_x (only where Ray is installed): a batch of 4 small trials ('line' oracle trials,
-seeds 0-3, no refinement) on the local-process executor with one worker (in sequence, one fresh
-process per trial) divided by the same batch on a local Ray with 2 workers.
+trials_ray_speedup_x (only where Ray is installed): a batch of 4 trials (the trial above: 'X' oracle,
+seeds 0-3, at most 2 refinement steps, preset ci) on the local-process executor with one worker (in
+sequence) divided by the same batch on a local Ray with 2 workers that is already running, as a Ray
+cluster named by --address would be; ray_start_s is the time `ray.init` took before it, and
+trials_ray_cold_speedup_x the ratio with that start counted. Both executors run up to
+BatchConfig.trials_per_worker trials per worker process.
 """
 
 from __future__ import annotations
@@ -40,8 +43,8 @@ def _one_trial(preset: str, out: Path) -> tuple[float, dict]:
 def _batch_seconds(executor: str, workers: int, out: Path) -> float:
     from pipeline.runner.batch import BatchConfig, grid, run_batch
 
-    cfg = BatchConfig(trials=grid(["line"], [0, 1, 2, 3], ["oracle"]), preset="ci", executor=executor,
-                      workers=workers, max_refine_steps=0)
+    cfg = BatchConfig(trials=grid([PROMPT], [0, 1, 2, 3], ["oracle"]), preset="ci", executor=executor,
+                      workers=workers, max_refine_steps=2)
     t0 = time.perf_counter()
     rows = run_batch(cfg, out, progress=False, command=["bench", "trial"])
     wall = time.perf_counter() - t0
@@ -79,11 +82,22 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1) -> BenchResult:
         if preset == "ci" and importlib.util.find_spec("ray") is not None:
             with console.status("4 trials in sequence (local executor, 1 worker)"):
                 seq = _batch_seconds("local", 1, Path(tmp) / "seq")
-            with console.status("4 trials on a local Ray (2 workers)"):
-                on_ray = _batch_seconds("ray", 2, Path(tmp) / "ray")
+            import ray
+
+            with console.status("starting a local Ray (2 CPUs)"):
+                t0 = time.perf_counter()
+                ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+                ray_start = time.perf_counter() - t0
+            try:
+                with console.status("4 trials on the running Ray (2 workers)"):
+                    on_ray = _batch_seconds("ray", 2, Path(tmp) / "ray")
+            finally:
+                ray.shutdown()
             res.add("trials_sequence_s", seq)
             res.add("trials_ray_s", on_ray)
+            res.add("ray_start_s", ray_start)
             res.add("trials_ray_speedup_x", seq / on_ray)
+            res.add("trials_ray_cold_speedup_x", seq / (on_ray + ray_start))
         elif preset == "ci":
             res.notes["ray"] = "Ray is not installed: no trials_ray_speedup_x (pip install 'claysculpt[ray]')"
     return res

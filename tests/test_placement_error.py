@@ -80,3 +80,16 @@ def test_oracle_candidates_squeeze_gently():
     assert len(cands) == 12
     for g in cands:
         assert g.d <= 0.85 * local_width(clay, np.array([g.x, g.y, g.z]), g.rz) + 1e-9
+
+
+def test_worker_chunks_keep_every_worker_busy_and_every_job_once():
+    from pipeline.runner.batch import worker_chunks
+
+    jobs = list(range(10))
+    for workers, per in [(1, 4), (2, 4), (2, 1), (3, 100), (16, 4)]:
+        chunks = worker_chunks(jobs, workers, per)
+        assert sorted(j for c in chunks for j in c) == jobs
+        assert max(len(c) for c in chunks) <= per
+        assert len(chunks) >= min(workers, len(jobs))
+    assert worker_chunks(list(range(4)), 2, 4) == [[0, 2], [1, 3]]
+    assert worker_chunks([], 2, 4) == []

@@ -7,10 +7,12 @@ initialisation, the clay is built in a fresh world and perceived; a random modif
 grasp for (selected cluster, sub-goal cluster), the grasp is executed, and the result is perceived.
 Reported per run: CD, EMD, HD (metres) between the sub-goal's complete cloud and the result's, and
 whether the selected region moved toward its sub-goal: the region is the part of the perceived clay
-nearest the selected cluster's centroid among the case's centroids (the same rule before and after,
-each from one perception), and it moved when its CD to the sub-goal cluster fell. Comparing the
-re-clustered cluster after the grasp with the original one instead would charge every grasp the
-change of k-means membership between two perceptions, which exceeds what one grasp changes.
+nearest the selected cluster's centroid among the case's centroids, and it moved when its CD to the
+sub-goal cluster fell. Before and after are captured with the same camera-noise draw and cut by the
+same rule, so a grasp that leaves the region alone measures exactly as before (not moved), and only
+what the grasp changed moves the figure. (Comparing the re-clustered cluster of a new noisy capture
+with the original one instead charges every grasp the change of k-means membership and of sensor
+noise between two perceptions, which exceeds what one grasp changes.)
 A predicted grasp is clamped to what the world can execute (z at or above the plates' table
 clearance, d below the open width), as a robot's safety limits would; clamps are counted.
 """
@@ -117,6 +119,14 @@ def _distances(a: np.ndarray, b: np.ndarray, n: int) -> dict:
     return {"cd": chamfer(a, b), "emd": emd(a, b), "hd": hausdorff(a, b)}
 
 
+def _measured_clay(particles: np.ndarray, seed: int) -> np.ndarray:
+    """The perceived clay points (M, 3) of a capture of ``particles`` with the noise draw of ``seed``."""
+    from pipeline.perception import perceive
+    from pipeline.world.observe import capture
+
+    return np.asarray(perceive(capture(particles, make_rng(seed, "goal-measure")), seed=seed).clay)
+
+
 def region_points(clay: np.ndarray, centroids: np.ndarray, k: int) -> np.ndarray:
     """The points of ``clay`` (M, 3) whose nearest of ``centroids`` (K, 3) is number ``k`` (the whole clay
     if none is, which only happens when the clay has left the region entirely)."""
@@ -132,6 +142,7 @@ def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCas
     from pipeline.geometry.distances import chamfer
 
     world.restore(case.snapshot)
+    before_particles = np.array(world.particles(), copy=True)
     state, goal = make_inputs(representation, StackPairs(case.clusters[None], case.subgoal[None], [case.selected]),
                               n_points)
     grasp, clamped = clamp_grasp(Grasp.from_normalized(policy.predict(state, goal)[0]), world_limits(world))
@@ -141,8 +152,8 @@ def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCas
     m = match_cluster(res.mean(1), case.clusters[case.selected].mean(0))
     target = case.subgoal[case.selected]
     centroids = case.clusters.mean(1)
-    region_before = chamfer(region_points(np.asarray(case.perceived.clay), centroids, case.selected), target)
-    region_after = chamfer(region_points(np.asarray(after.clay), centroids, case.selected), target)
+    region_before = chamfer(region_points(_measured_clay(before_particles, seed), centroids, case.selected), target)
+    region_after = chamfer(region_points(_measured_clay(world.particles(), seed), centroids, case.selected), target)
     out = _distances(case.subgoal.reshape(-1, 3), res.reshape(-1, 3), cfg.distance_points)
     out.update(shape=case.shape, init=case.init, grasp=grasp.to_dict(), clamped=bool(clamped),
                contact=bool((getattr(world, "last_action", None) or {}).get("contact", True)),

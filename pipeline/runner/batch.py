@@ -12,6 +12,7 @@ process) and 'ray' (one Ray task per trial, a local Ray unless ``address`` names
 from __future__ import annotations
 
 import csv
+import math
 import re
 import time
 from dataclasses import asdict, dataclass, field
@@ -256,25 +257,47 @@ Executor = Callable[[list, BatchConfig], Iterator[dict]]
 EXECUTORS: Registry[Executor] = Registry("trial executor")
 
 
+def run_jobs(jobs: list[dict]) -> list[dict]:
+    """Several trials one after another in this process (they share its imports and Taichi kernels)."""
+    return [run_job(j) for j in jobs]
+
+
+def worker_chunks(jobs: list, workers: int, per_worker: int) -> list[list]:
+    """Jobs dealt round-robin into chunks of at most ``per_worker``, and at least ``workers`` chunks
+    when there are that many jobs, so every worker has work."""
+    if not jobs:
+        return []
+    per = max(1, min(int(per_worker), math.ceil(len(jobs) / max(1, int(workers)))))
+    n = math.ceil(len(jobs) / per)
+    return [jobs[i::n] for i in range(n)]
+
+
 @EXECUTORS.register("local")
 def local_executor(jobs: list[dict], cfg: BatchConfig) -> Iterator[dict]:
-    """Trials in ``cfg.workers`` spawned processes at once, each replaced after ``cfg.trials_per_worker``
-    trials; results come back as trials finish."""
+    """Trials in ``cfg.workers`` spawned processes at once, a fresh process for each chunk of up to
+    ``cfg.trials_per_worker`` trials; results come back as chunks finish.
+
+    (Chunks rather than the pool's own max_tasks_per_child, which can hang when it replaces a worker
+    on Python 3.11.)
+    """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, int(cfg.workers)), mp_context=ctx,
-                             max_tasks_per_child=int(cfg.trials_per_worker)) as pool:
-        threads = threads_per_trial(cfg.workers)
-        futures = {pool.submit(run_job, {**j, "threads": threads}): j for j in jobs}
+    threads = threads_per_trial(cfg.workers)
+    chunks = worker_chunks([{**j, "threads": threads} for j in jobs], cfg.workers, cfg.trials_per_worker)
+    with ProcessPoolExecutor(max_workers=max(1, int(cfg.workers)), mp_context=ctx, max_tasks_per_child=1) as pool:
+        futures = {pool.submit(run_jobs, c): c for c in chunks}
         for fut in as_completed(futures):
-            job = futures[fut]
             try:
-                yield fut.result()
-            except Exception as e:  # the worker process died (killed, out of memory)
-                yield {"name": job["name"], "status": "failed", "reason": f"worker died: {type(e).__name__}: {e}",
-                       "seconds": None}
+                yield from fut.result()
+            except Exception as e:  # the worker process died (killed, out of memory): trials it finished stand
+                for job in futures[fut]:
+                    if trial_state(Path(job["out"])) == "done":
+                        yield {"name": job["name"], "status": "done", "reason": None, "seconds": None}
+                    else:
+                        yield {"name": job["name"], "status": "failed",
+                               "reason": f"worker died: {type(e).__name__}: {e}", "seconds": None}
 
 
 @EXECUTORS.register("ray")
