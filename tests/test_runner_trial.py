@@ -309,3 +309,18 @@ def test_sigkill_mid_trial_then_resume_equals_uninterrupted(tmp_path):
     assert main(["oracle", "--resume", str(tmp_path / "cut")]) == 0
     a, b = _digest(tmp_path / "whole"), _digest(tmp_path / "cut")
     assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
+
+
+def test_oracle_candidates_squeeze_gently():
+    """Every candidate closes to at most 85% of the clay's local width: the coarse shape is near its goal."""
+    from pipeline.action_model.grasp_data import local_width
+    from pipeline.common.seeding import make_rng
+    from pipeline.runner.oracle import candidate_grasps
+
+    rng = np.random.default_rng(0)
+    clay = rng.uniform([-0.02, -0.008, 0.0], [0.02, 0.008, 0.015], size=(800, 3))
+    goal = rng.uniform([-0.015, -0.006, 0.0], [0.015, 0.006, 0.015], size=(400, 3))
+    cands = candidate_grasps(clay, goal, 12, {"z_min": 0.002, "d_max": 0.06}, make_rng(0, "t"))
+    assert len(cands) == 12
+    for g in cands:
+        assert g.d <= 0.85 * local_width(clay, np.array([g.x, g.y, g.z]), g.rz) + 1e-9

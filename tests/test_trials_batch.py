@@ -139,3 +139,25 @@ def test_two_oracle_trials_on_local_processes_and_on_ray(tmp_path):
     a = TrialReader(tmp_path / "ray" / "line-oracle-s1").final_cloud()[0]
     b = TrialReader(tmp_path / "local" / "line-oracle-s1").final_cloud()[0]
     assert (a == b).all()  # the executor does not change a trial
+
+
+def test_batch_workers_trial_count_is_checked():
+    from pipeline.runner.batch import BatchConfig, grid
+
+    with pytest.raises(InputError, match="trials_per_worker"):
+        BatchConfig(trials=grid(["X"], [0], ["oracle"]), trials_per_worker=0).validate()
+    cfg = BatchConfig(trials=grid(["X"], [0], ["oracle"]), world={"placement_error": 0.001})
+    assert cfg.trial_config(cfg.trials[0]).world == {"placement_error": 0.001}
+
+
+def test_worker_chunks_keep_every_worker_busy_and_every_job_once():
+    from pipeline.runner.batch import worker_chunks
+
+    jobs = list(range(10))
+    for workers, per in [(1, 4), (2, 4), (2, 1), (3, 100), (16, 4)]:
+        chunks = worker_chunks(jobs, workers, per)
+        assert sorted(j for c in chunks for j in c) == jobs
+        assert max(len(c) for c in chunks) <= per
+        assert len(chunks) >= min(workers, len(jobs))
+    assert worker_chunks(list(range(4)), 2, 4) == [[0, 2], [1, 3]]
+    assert worker_chunks([], 2, 4) == []

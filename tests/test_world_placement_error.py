@@ -1,4 +1,4 @@
-"""Ball placement error (WorldConfig.placement_error) and per-trial world overrides."""
+"""Ball placement error (WorldConfig.placement_error) and per-trial world overrides (TrialConfig.world)."""
 
 from __future__ import annotations
 
@@ -56,40 +56,3 @@ def test_trial_world_overrides_are_checked_and_compare_with_older_trials():
     old = {k: v for k, v in stored(TrialConfig(prompt="X", source="oracle")).items() if k != "world"}
     assert TrialConfig(prompt="X", source="oracle").differences(old) == []  # written before the field existed
     assert cfg.differences(old) == ["world"]
-
-
-def test_batch_workers_trial_count_is_checked():
-    from pipeline.runner.batch import BatchConfig, grid
-
-    with pytest.raises(InputError, match="trials_per_worker"):
-        BatchConfig(trials=grid(["X"], [0], ["oracle"]), trials_per_worker=0).validate()
-    cfg = BatchConfig(trials=grid(["X"], [0], ["oracle"]), world={"placement_error": 0.001})
-    assert cfg.trial_config(cfg.trials[0]).world == {"placement_error": 0.001}
-
-
-def test_oracle_candidates_squeeze_gently():
-    """Every candidate closes to at most 85% of the clay's local width: the coarse shape is near its goal."""
-    from pipeline.action_model.grasp_data import local_width
-    from pipeline.common.seeding import make_rng
-    from pipeline.runner.oracle import candidate_grasps
-
-    rng = np.random.default_rng(0)
-    clay = rng.uniform([-0.02, -0.008, 0.0], [0.02, 0.008, 0.015], size=(800, 3))
-    goal = rng.uniform([-0.015, -0.006, 0.0], [0.015, 0.006, 0.015], size=(400, 3))
-    cands = candidate_grasps(clay, goal, 12, {"z_min": 0.002, "d_max": 0.06}, make_rng(0, "t"))
-    assert len(cands) == 12
-    for g in cands:
-        assert g.d <= 0.85 * local_width(clay, np.array([g.x, g.y, g.z]), g.rz) + 1e-9
-
-
-def test_worker_chunks_keep_every_worker_busy_and_every_job_once():
-    from pipeline.runner.batch import worker_chunks
-
-    jobs = list(range(10))
-    for workers, per in [(1, 4), (2, 4), (2, 1), (3, 100), (16, 4)]:
-        chunks = worker_chunks(jobs, workers, per)
-        assert sorted(j for c in chunks for j in c) == jobs
-        assert max(len(c) for c in chunks) <= per
-        assert len(chunks) >= min(workers, len(jobs))
-    assert worker_chunks(list(range(4)), 2, 4) == [[0, 2], [1, 3]]
-    assert worker_chunks([], 2, 4) == []
