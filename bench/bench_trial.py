@@ -80,24 +80,26 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1) -> BenchResult:
             res.add(f"{stage}_s", values)
         res.notes["trial"] = {"prompt": PROMPT, "source": "oracle", "max_refine_steps": 2}
         if preset == "ci" and importlib.util.find_spec("ray") is not None:
-            with console.status("4 trials in sequence (local executor, 1 worker)"):
-                seq = _batch_seconds("local", 1, Path(tmp) / "seq")
             import ray
 
-            with console.status("starting a local Ray (2 CPUs)"):
-                t0 = time.perf_counter()
-                ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-                ray_start = time.perf_counter() - t0
-            try:
-                with console.status("4 trials on the running Ray (2 workers)"):
-                    on_ray = _batch_seconds("ray", 2, Path(tmp) / "ray")
-            finally:
-                ray.shutdown()
+            seq, on_ray, starts = [], [], []
+            for r in range(runs):  # alternating, so a drift in the machine's speed hits both alike
+                with console.status(f"4 trials in sequence (local executor, 1 worker), run {r + 1}/{runs}"):
+                    seq.append(_batch_seconds("local", 1, Path(tmp) / f"seq{r}"))
+                with console.status("starting a local Ray (2 CPUs)"):
+                    t0 = time.perf_counter()
+                    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+                    starts.append(time.perf_counter() - t0)
+                try:
+                    with console.status(f"4 trials on the running Ray (2 workers), run {r + 1}/{runs}"):
+                        on_ray.append(_batch_seconds("ray", 2, Path(tmp) / f"ray{r}"))
+                finally:
+                    ray.shutdown()
             res.add("trials_sequence_s", seq)
             res.add("trials_ray_s", on_ray)
-            res.add("ray_start_s", ray_start)
-            res.add("trials_ray_speedup_x", seq / on_ray)
-            res.add("trials_ray_cold_speedup_x", seq / (on_ray + ray_start))
+            res.add("ray_start_s", starts)
+            res.add("trials_ray_speedup_x", [a / b for a, b in zip(seq, on_ray)])
+            res.add("trials_ray_cold_speedup_x", [a / (b + c) for a, b, c in zip(seq, on_ray, starts)])
         elif preset == "ci":
             res.notes["ray"] = "Ray is not installed: no trials_ray_speedup_x (pip install 'claysculpt[ray]')"
     return res
