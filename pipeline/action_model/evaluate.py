@@ -120,18 +120,21 @@ def _distances(a: np.ndarray, b: np.ndarray, n: int) -> dict:
 
 
 def _measured_clay(particles: np.ndarray, seed: int) -> np.ndarray:
-    """The perceived clay points (M, 3) of a capture of ``particles`` with the noise draw of ``seed``."""
-    from pipeline.perception import perceive
+    """The perceived clay points (M, 3) of a capture of ``particles`` with the noise draw of ``seed``
+    (perception's clay isolation only: the measure needs no clusters)."""
+    from pipeline.perception import PerceptionConfig, isolate_clay
     from pipeline.world.observe import capture
 
-    return np.asarray(perceive(capture(particles, make_rng(seed, "goal-measure")), seed=seed).clay)
+    return isolate_clay(capture(particles, make_rng(seed, "goal-measure")), PerceptionConfig())[0]
 
 
 def region_points(clay: np.ndarray, centroids: np.ndarray, k: int) -> np.ndarray:
     """The points of ``clay`` (M, 3) whose nearest of ``centroids`` (K, 3) is number ``k`` (the whole clay
     if none is, which only happens when the clay has left the region entirely)."""
+    from scipy.spatial import cKDTree
+
     clay = np.asarray(clay, np.float64)
-    near = np.argmin(((clay[:, None, :] - np.asarray(centroids, np.float64)[None]) ** 2).sum(-1), axis=1)
+    _, near = cKDTree(np.asarray(centroids, np.float64)).query(clay, k=1)
     pts = clay[near == k]
     return pts if len(pts) else clay
 

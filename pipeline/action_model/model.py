@@ -129,10 +129,9 @@ def centre_on_state(state: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tens
 
 def normalized_centroid(state: torch.Tensor) -> torch.Tensor:
     """(B, N, C) metres -> the xyz centroid in normalised action units (B, 3), by ACTION_BOUNDS."""
-    from pipeline.world.base import ACTION_BOUNDS
+    from pipeline.world.base import action_bounds_arrays
 
-    lo = torch.tensor([ACTION_BOUNDS[k][0] for k in "xyz"], dtype=state.dtype, device=state.device)
-    hi = torch.tensor([ACTION_BOUNDS[k][1] for k in "xyz"], dtype=state.dtype, device=state.device)
+    lo, hi = (torch.as_tensor(b[:3], dtype=state.dtype, device=state.device) for b in action_bounds_arrays())
     return 2.0 * (state[..., :3].mean(dim=1) - lo) / (hi - lo) - 1.0
 
 

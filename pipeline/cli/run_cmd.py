@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from pipeline.common.errors import InputError
+from pipeline.runner.config import TrialConfig
 
 from .options import add_world_options
 
@@ -53,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run, source="pipeline")
     o = sub.add_parser("oracle", help="one trial of the oracle sculptor (explicit 3D goal, grasp search)")
     _add_trial_options(o, pipeline=False)
-    o.add_argument("--candidates", type=int, default=8, help="candidate grasps tried per refinement step (default 8)")
+    o.add_argument("--candidates", type=int, default=TrialConfig.oracle_candidates,
+                   help=f"candidate grasps tried per refinement step (default {TrialConfig.oracle_candidates})")
     o.set_defaults(func=_run, source="oracle")
     t = sub.add_parser("trials", help="many trials: prompts x seeds x sources, on local processes or Ray")
     t.add_argument("--prompt", action="append", default=[], help="a prompt of the grid; repeatable")
@@ -78,7 +80,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE", help="backend option; repeatable")
     t.add_argument("--action-model", metavar="CKPT", help="pipeline trials: grasp model checkpoint "
                                                           "(default as for `sculpt run`)")
-    t.add_argument("--candidates", type=int, default=8, help="oracle trials: candidate grasps per refinement step (default 8)")
+    t.add_argument("--candidates", type=int, default=TrialConfig.oracle_candidates,
+                   help=f"oracle trials: candidate grasps per refinement step (default {TrialConfig.oracle_candidates})")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_trials)
     i = sub.add_parser("import", help="recorded captures of a real sculptor or robot into a trial directory")
@@ -94,8 +97,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _config_from_args(args: argparse.Namespace):
     from pipeline.common.config import parse_override
-
-    from pipeline.runner import TrialConfig
 
     if not args.prompt:
         raise InputError("--prompt is required (or --resume DIR)")

@@ -68,7 +68,7 @@ class BatchConfig:
     prior: str = "templates"  # text-to-shape prior
     action_model: str | None = None  # pipeline trials: grasp model checkpoint
     max_refine_steps: int = 6  # refinement grasps at most, every trial
-    oracle_candidates: int = 8  # oracle trials: candidate grasps per refinement step
+    oracle_candidates: int = TrialConfig.oracle_candidates  # oracle trials: candidate grasps per refinement step
 
     def __post_init__(self):
         self.trials = [t if isinstance(t, TrialSpec) else TrialSpec(**t) for t in self.trials]

@@ -62,7 +62,7 @@ def make_world(cfg: TrialConfig):
     from pipeline.world.config import load_preset
     from pipeline.world.sim import SimWorld
 
-    return SimWorld(load_preset(cfg.preset, dict(cfg.world)) if cfg.world else cfg.preset, seed=cfg.seed)
+    return SimWorld(load_preset(cfg.preset, dict(cfg.world)), seed=cfg.seed)
 
 
 def _iterations(writer: TrialWriter) -> list[dict]:

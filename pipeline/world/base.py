@@ -102,7 +102,8 @@ class Grasp:
         return {k: float(getattr(self, k)) for k in ACTION_KEYS}
 
 
-def _bounds_arrays() -> tuple[np.ndarray, np.ndarray]:
+def action_bounds_arrays() -> tuple[np.ndarray, np.ndarray]:
+    """ACTION_BOUNDS as two (5,) float64 arrays, lower and upper, in ACTION_KEYS order."""
     lo = np.array([ACTION_BOUNDS[k][0] for k in ACTION_KEYS])
     hi = np.array([ACTION_BOUNDS[k][1] for k in ACTION_KEYS])
     return lo, hi
@@ -110,13 +111,13 @@ def _bounds_arrays() -> tuple[np.ndarray, np.ndarray]:
 
 def normalize_actions(actions: np.ndarray) -> np.ndarray:
     """(B, 5) physical grasps -> (B, 5) float32 in [-1, 1] by ACTION_BOUNDS."""
-    lo, hi = _bounds_arrays()
+    lo, hi = action_bounds_arrays()
     return (2.0 * (np.asarray(actions, dtype=np.float64) - lo) / (hi - lo) - 1.0).astype(np.float32)
 
 
 def denormalize_actions(actions: np.ndarray) -> np.ndarray:
     """(B, 5) normalised grasps in [-1, 1] -> (B, 5) float64 physical units."""
-    lo, hi = _bounds_arrays()
+    lo, hi = action_bounds_arrays()
     return lo + (np.asarray(actions, dtype=np.float64) + 1.0) * 0.5 * (hi - lo)
 
 
