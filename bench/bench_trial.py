@@ -138,20 +138,84 @@ def template_distances(trial: str | Path) -> dict:
             "iou_final": iou1, "grasps": sum(s.action["kind"] == "grasp" for s in steps)}
 
 
+def replayed_distances(trial: str | Path, captures: int = 4) -> dict:
+    """The same comparison without one capture's sensor noise: the trial's recorded actions are replayed in
+    a fresh world of its config (the world is deterministic for a seed, so this is the trial's clay), and
+    after the coarse placement and at the end it measures {"solid_cd_*_mm": chamfer of the simulator's
+    particles (the whole clay, interior too) and the template cloud, "seen_cd_*_mm": mean chamfer of
+    ``captures`` perceived captures (noise draws 0..captures-1) and the template, "solid_iou_*": IoU of
+    the cells the particles occupy and the template's occupancy}.
+
+    One capture's CD varies by 0.07 mm (X) to 0.33 mm (line) between noise draws, about what one
+    refinement grasp changes, so template_distances alone cannot tell whether refinement helped.
+    """
+    import numpy as np
+
+    from pipeline.common.seeding import make_rng
+    from pipeline.geometry.distances import chamfer
+    from pipeline.perception import PerceptionConfig, isolate_clay
+    from pipeline.prior import shape_prior
+    from pipeline.prior.base import voxelize
+    from pipeline.runner.trial import config_of_trial, make_world
+    from pipeline.world.base import Grasp
+    from pipeline.world.observe import capture
+
+    cfg = config_of_trial(trial)
+    prior = shape_prior(cfg.prompt, name=cfg.prior, seed=cfg.seed)
+    goal = np.asarray(prior.cloud, np.float64)
+    occ = np.asarray(prior.occupancy, bool)
+    from pipeline.trial import TrialReader
+
+    steps = TrialReader(trial).steps()
+    actions = [{k: st.action[k] for k in ("kind", "cell", "grasp") if k in st.action} for st in steps]
+    world = make_world(cfg)
+    n_place = sum(a["kind"] == "place" for a in actions)
+
+    def measure(tag: str) -> dict:
+        parts = np.asarray(world.particles(), np.float64)
+        seen = [chamfer(isolate_clay(capture(parts, make_rng(i, "bench-seen")), PerceptionConfig())[0], goal)
+                for i in range(captures)]
+        cells = voxelize(parts)
+        return {f"solid_cd_{tag}_mm": chamfer(parts, goal) * 1000, f"seen_cd_{tag}_mm": float(np.mean(seen)) * 1000,
+                f"solid_iou_{tag}": float((cells & occ).sum() / max(1, (cells | occ).sum()))}
+
+    out: dict = {}
+    obs = None
+    for i, a in enumerate(actions):
+        if a["kind"] == "place":
+            world.place_ball(a["cell"])
+        else:
+            world.grasp(Grasp(**a["grasp"]))
+        obs = world.observe()  # as the trial did: keeps the world's random streams where they were
+        if i == n_place - 1:
+            out.update(measure("coarse"))
+    out.update(measure("final"))
+    # the replay is the trial's clay when its last capture is the recorded one, point for point
+    recorded = steps[-1].cloud()[0] if steps else np.zeros((0, 3))
+    out["replay_exact"] = bool(obs is not None and np.array_equal(np.asarray(obs.points, np.float32),
+                                                                  np.asarray(recorded, np.float32)))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    """`python -m bench.bench_trial shapes DIR...`: template_distances of every finished trial under DIRs."""
+    """`python -m bench.bench_trial shapes DIR... [--replay]`: template_distances of every finished trial
+    under DIRs; with --replay also replayed_distances (a fresh simulation per trial: minutes)."""
     import argparse
     import json
 
     p = argparse.ArgumentParser(prog="python -m bench.bench_trial")
     p.add_argument("what", choices=["shapes"])
     p.add_argument("dirs", nargs="+", help="batch folders of `sculpt trials` (or trial folders)")
+    p.add_argument("--replay", action="store_true", help="also replay each trial and measure without sensor noise")
     args = p.parse_args(argv)
     rows = []
     for d in args.dirs:
         for tj in sorted(Path(d).glob("**/trial.json")):
             if json.loads(tj.read_text()).get("status") == "done":
-                rows.append({"trial": tj.parent.name, **template_distances(tj.parent)})
+                row = {"trial": tj.parent.name, **template_distances(tj.parent)}
+                if args.replay:
+                    row.update(replayed_distances(tj.parent))
+                rows.append(row)
     for row in rows:
         print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}))
     return 0

@@ -7,17 +7,18 @@ cd "$(dirname "$0")/.."
 
 log() { echo "[setup] $*" >&2; }
 
-# 1. System libraries for headless OpenGL (pyrender on OSMesa). Without them rendering falls back
-#    to the pure-numpy renderer, so a failure here is a warning, not an error.
+# 1. System libraries for headless OpenGL (pyrender on OSMesa) and for open3d (libusb). Without the GL
+#    ones rendering falls back to the pure-numpy renderer, so a failure here is a warning, not an error;
+#    without libusb `import open3d` fails (point-cloud checks against open3d, and its test, need it).
 need_apt=()
-for pkg in libosmesa6 libgl1 libxrender1; do
+for pkg in libosmesa6 libgl1 libxrender1 libusb-1.0-0; do  # libusb: open3d's wheel links it
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if ((${#need_apt[@]})); then
   if [[ $(id -u) == 0 ]] && command -v apt-get >/dev/null; then
     log "installing ${need_apt[*]}"
     { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need_apt[@]}"; } >/dev/null 2>&1 \
-      || log "warning: could not install ${need_apt[*]}; images will use the numpy renderer"
+      || log "warning: could not install ${need_apt[*]}; images will use the numpy renderer, open3d may not import"
   else
     log "warning: ${need_apt[*]} missing and not root; images will use the numpy renderer"
   fi

@@ -10,11 +10,12 @@ import pytest
 
 from pipeline.action_model import grasp_data as gd
 from pipeline.action_model.pretrain_data import PretrainSet, make_pretrain_set
-from pipeline.action_model.representation import StackPairs, input_dim, make_inputs
+from pipeline.action_model.representation import (StackPairs, frame_anchors, from_frame, input_dim, make_inputs,
+                                                   to_frame)
 from pipeline.action_model.toy import toy_dataset
 from pipeline.common.errors import InputError
 from pipeline.geometry.distances import chamfer, emd
-from pipeline.world.base import ACTION_BOUNDS
+from pipeline.world.base import ACTION_BOUNDS, action_bounds_arrays
 
 SAMPLE = Path(__file__).parent / "data" / "action_sample"
 
@@ -140,7 +141,7 @@ def test_pretrain_pairs_are_labelled_with_cd_and_emd(rng, tmp_path):
     assert np.array_equal(back.next_cluster, ps.next_cluster) and list(back.functions) == list(ps.functions)
 
 
-@pytest.mark.parametrize("rep", ["cluster", "full", "flow"])
+@pytest.mark.parametrize("rep", ["cluster", "full", "flow", "context"])
 def test_representations_give_model_inputs(rep):
     ds = toy_dataset(n_episodes=2, grasps=2, p=40)
     s, g = make_inputs(rep, ds, 24)
@@ -150,6 +151,28 @@ def test_representations_give_model_inputs(rep):
     if rep == "cluster":
         st, _ = ds.selected_pairs()
         assert np.all(np.isin(s[0].view([("", s.dtype)] * 3), st[0].view([("", st.dtype)] * 3)))
+
+
+def test_context_frames_the_whole_clay_at_the_selected_cluster():
+    ds = toy_dataset(n_episodes=2, grasps=2, p=40)
+    state, goal = ds.selected_pairs()
+    anchors = frame_anchors("context", ds)
+    assert np.allclose(anchors, state.mean(1), atol=1e-6) and frame_anchors("full", ds) is None
+    s, g = make_inputs("context", ds, 24)
+    fs, fg = make_inputs("full", ds, 24)
+    assert np.allclose(s, fs - anchors[:, None], atol=1e-6) and np.allclose(g, fg - anchors[:, None], atol=1e-6)
+    # the scene moved on the table: the same inputs, and the framed action means the moved grasp
+    shift = np.array([0.004, -0.003, 0.0], np.float32)
+    moved = StackPairs(ds.state_clusters + shift, ds.next_clusters + shift, ds.selected)
+    s2, g2 = make_inputs("context", moved, 24)
+    assert np.allclose(s2, s, atol=1e-5) and np.allclose(g2, g, atol=1e-5)
+    a = ds.actions_normalized()
+    framed = to_frame(a, anchors)
+    assert np.allclose(framed[:, 3:], a[:, 3:]) and np.allclose(from_frame(framed, anchors), a, atol=1e-6)
+    a_moved = from_frame(framed, frame_anchors("context", moved))
+    lo, hi = action_bounds_arrays()
+    assert np.allclose((a_moved - a)[:, :3], 2 * shift / (hi - lo)[:3], atol=1e-5)
+    assert np.array_equal(to_frame(a, None), a)
 
 
 def test_stack_pairs_validate_shapes():

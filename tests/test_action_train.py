@@ -63,6 +63,27 @@ def test_action_modes_train_and_reload(pretrained, tmp_path, mode):
     grasp.validate()
 
 
+def test_context_model_predicts_grasps_in_the_selected_clusters_frame(tmp_path):
+    from pipeline.action_model.representation import REPRESENTATIONS, frame_anchors, to_frame
+    from pipeline.cli.train_cmd import REPRESENTATION_CHOICES
+
+    assert REPRESENTATION_CHOICES == REPRESENTATIONS
+    cfg = ActionConfig(data=SAMPLE, representation="context", mode="end_to_end")
+    best = train_actions(cfg, tmp_path / "ctx", debug=True, progress=False)
+    blob = read_checkpoint(best)
+    assert blob["representation"] == "context" and blob["model_config"]["centre"] is False
+    ds = load_dataset(SAMPLE)
+    pol = DirectPolicy.from_checkpoint(best)
+    s, g = dataset_inputs(ds, "context", pol.model.cfg.n_points)
+    framed = pol.predict(s, g)
+    grasps = GraspPredictor.from_checkpoint(best).predict_grasps(ds.state_clusters, ds.next_clusters, ds.selected)
+    world = np.array([gr.as_array() for gr in grasps])
+    from pipeline.world.base import normalize_actions
+
+    # the predictor turns the model's framed output back into world grasps about each selected cluster
+    assert np.allclose(to_frame(normalize_actions(world), frame_anchors("context", ds)), framed, atol=1e-4)
+
+
 def test_resume_continues_and_refuses_to_overwrite(pretrained, tmp_path):
     cfg = ActionConfig(data=SAMPLE, mode="frozen", pretrained=str(pretrained))
     train_actions(cfg, tmp_path / "r", debug=True, progress=False)
@@ -113,10 +134,10 @@ def test_table1_debug_writes_every_row(tmp_path):
     rows = list(csv.DictReader(open(out / "table1.csv")))
     assert list(rows[0]) == COLUMNS
     got = {(r["representation"], r["model"]) for r in rows}
-    for rep in ("Cluster", "Full", "Flow"):
+    for rep in ("Cluster", "Full", "Flow", "Context"):
         for m in ("VINN", "NN-greedy", "DM frozen", "DM unfrozen", "DM end-to-end"):
             assert (rep, m) in got
-    assert ("-", "Random") in got and len(rows) == 16
+    assert ("-", "Random") in got and len(rows) == 21
     assert all(float(r["test_mse"]) >= 0 for r in rows)
     md = (out / "table1.md").read_text()
     assert "DEBUG RUN" in md and "sculpt train table1 --debug" in md
@@ -129,7 +150,15 @@ def test_table1_debug_writes_every_row(tmp_path):
     assert "Test MSE per action dimension" in md
     # a second run reuses everything recorded (no retraining): the results file does not grow
     n = len((tmp_path / "work" / "results.jsonl").read_text().splitlines())
+    ck = tmp_path / "work" / "seed0" / "context" / "frozen" / "best.pt"
+    stamp = ck.stat().st_mtime_ns
     run_table1(cfg, debug=True, progress=False)
+    assert len((tmp_path / "work" / "results.jsonl").read_text().splitlines()) == n
+    assert ck.stat().st_mtime_ns == stamp  # complete representations are not even reloaded
+    # recorded results belong to their dataset: another dataset in the same work folder is refused
+    (tmp_path / "work" / "dataset.json").write_text(json.dumps({"fingerprint": "0000000000000000"}))
+    with pytest.raises(InputError, match="another dataset"):
+        run_table1(cfg, debug=True, progress=False)
     assert len((tmp_path / "work" / "results.jsonl").read_text().splitlines()) == n
 
 

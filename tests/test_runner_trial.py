@@ -311,16 +311,41 @@ def test_sigkill_mid_trial_then_resume_equals_uninterrupted(tmp_path):
     assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
 
 
-def test_oracle_candidates_squeeze_gently():
-    """Every candidate closes to at most 85% of the clay's local width: the coarse shape is near its goal."""
-    from pipeline.action_model.grasp_data import local_width
+def test_oracle_run_width_measures_the_part_between_the_fingertips():
+    from pipeline.runner.oracle import point_spacing, run_width
+
+    g = (np.arange(8) + 0.5) * 0.00375  # a 3 cm x 3 cm lattice slab, two bars 1.5 cm apart along x
+    X, Y, Z = np.meshgrid(g, g, g[:4], indexing="ij")
+    slab = np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1)
+    bars = np.concatenate([slab[slab[:, 0] < 0.0076], slab[slab[:, 0] > 0.0224]])
+    sp = point_spacing(slab)
+    assert abs(sp - 0.00375) < 1e-9
+    assert abs(run_width(slab, np.array([0.015, 0.015, 0.007]), 0.0, sp) - 0.03) < 1e-6
+    # across x from inside the first bar: only that bar's 7.5 mm, not the far one
+    assert abs(run_width(bars, np.array([0.004, 0.015, 0.007]), 0.0, sp) - 0.0075) < 1e-6
+    assert run_width(bars, np.array([0.015, 0.015, 0.007]), 0.0, sp) == 0.0  # in the gap: nothing to grasp
+
+
+def test_oracle_candidates_thin_the_clay_to_the_goal():
+    """Where the goal is narrower than the clay, the best candidates close across that direction, to
+    the goal's width; no candidate closes wider than the clay is."""
     from pipeline.common.seeding import make_rng
-    from pipeline.runner.oracle import candidate_grasps
+    from pipeline.runner.oracle import candidate_grasps, point_spacing, run_width
 
     rng = np.random.default_rng(0)
-    clay = rng.uniform([-0.02, -0.008, 0.0], [0.02, 0.008, 0.015], size=(800, 3))
-    goal = rng.uniform([-0.015, -0.006, 0.0], [0.015, 0.006, 0.015], size=(400, 3))
-    cands = candidate_grasps(clay, goal, 12, {"z_min": 0.002, "d_max": 0.06}, make_rng(0, "t"))
-    assert len(cands) == 12
-    for g in cands:
-        assert g.d <= 0.85 * local_width(clay, np.array([g.x, g.y, g.z]), g.rz) + 1e-9
+    clay = rng.uniform([-0.02, -0.008, 0.0], [0.02, 0.008, 0.015], size=(3000, 3))  # 16 mm thick in y
+    g = np.arange(-0.03, 0.0301, 0.0025)  # longer than the clay: every centre is inside it
+    X, Y, Z = np.meshgrid(g, np.arange(-0.005, 0.00501, 0.0025), np.arange(0.0, 0.0151, 0.0025), indexing="ij")
+    goal = np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1)  # 10 mm (+ one step) thick in y
+    cands = candidate_grasps(clay, goal, 200, {"z_min": 0.01, "d_max": 0.06}, make_rng(0, "t"),
+                             cells=[[2, 2, 0], [1, 2, 0], [3, 2, 0]])
+    firsts = {}
+    for c in cands:  # the best-ranked candidate at each cell centre
+        firsts.setdefault((round(c.x, 4), round(c.y, 4)), c)
+    for xy in ((0.0, 0.0), (-0.015, 0.0), (0.015, 0.0)):
+        c = firsts[xy]
+        assert abs(abs(c.rz) - np.pi / 2) < 1e-6  # across y, the direction the goal is thinner in
+        assert abs(c.d - 0.0125) < 1e-6  # the goal's width there
+    sp = point_spacing(clay)
+    for c in cands:
+        assert c.d < run_width(clay, np.array([c.x, c.y, c.z]), c.rz, sp)

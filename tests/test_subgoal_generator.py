@@ -47,6 +47,22 @@ def test_rule_subgoal_makes_a_squat_column_taller(rule):
     assert _cd_to_template("column", res.goal_clusters) < _cd_to_template("column", squat)
 
 
+def test_rule_search_thins_a_diagonal_bar_across_its_diagonal():
+    from pipeline.subgoal.search import greedy_modifications
+
+    rng = np.random.default_rng(0)
+    t = rng.uniform(-0.03, 0.03, 4000)
+    across = rng.uniform(-1, 1, 4000)
+    z = rng.uniform(0.0, 0.015, 4000)
+    bar = lambda w: np.stack([t + across * w / np.sqrt(2), t - across * w / np.sqrt(2), z], 1)  # noqa: E731
+    clay, template = bar(0.0075)[:2560].reshape(10, 256, 3), bar(0.004)
+    res = greedy_modifications(clay, template, max_modifications=1)
+    assert not res.done and res.modifications[0].function == "thin"
+    d = np.asarray(res.modifications[0].direction)
+    assert abs(abs(d[0]) - abs(d[1])) < 1e-9 and d[0] * d[1] > 0  # thinned across the (1, -1) diagonal
+    assert res.distances[-1] < res.distances[0]
+
+
 def test_rule_subgoal_is_done_when_the_clay_matches(rule):
     res = generate_subgoal("line", clusters_of(shape_prior("line").cells()), rule)
     assert res.ok and res.done and res.modifications == []

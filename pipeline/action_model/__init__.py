@@ -4,7 +4,7 @@
   architectures are JSON files in ``configs/`` (``list_models``, ``create_model``).
 - ``pretrain_data``: synthetic (state, next state) pairs from the modification API, CD/EMD labels.
 - ``grasp_data``: the clay-world grasp dataset (collection, shards, shape-held-out splits).
-- ``representation``: cluster / full / flow inputs; ``flow``: coherent point drift.
+- ``representation``: cluster / full / flow / context inputs; ``flow``: coherent point drift.
 - ``train``: pre-training and DM frozen / unfrozen / end-to-end; ``baselines``: VINN, NN-greedy, Random.
 - ``evaluate``: MSE and the synthetic-goal experiment; ``table1``: the whole table.
 - ``policy.GraspPredictor``: what the sculpting pipeline calls (clusters + sub-goal -> Grasp).

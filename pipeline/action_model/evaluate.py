@@ -29,7 +29,7 @@ from pipeline.world.base import Grasp
 
 from .grasp_data import (GOAL_SHAPES, build_shape, make_world, match_cluster, perceive_clusters,
                          template_occupancy, world_limits)
-from .representation import StackPairs, make_inputs
+from .representation import StackPairs, frame_anchors, from_frame, make_inputs
 
 
 def mse(pred: np.ndarray, target: np.ndarray) -> float:
@@ -146,9 +146,10 @@ def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCas
 
     world.restore(case.snapshot)
     before_particles = np.array(world.particles(), copy=True)
-    state, goal = make_inputs(representation, StackPairs(case.clusters[None], case.subgoal[None], [case.selected]),
-                              n_points)
-    grasp, clamped = clamp_grasp(Grasp.from_normalized(policy.predict(state, goal)[0]), world_limits(world))
+    pairs = StackPairs(case.clusters[None], case.subgoal[None], [case.selected])
+    state, goal = make_inputs(representation, pairs, n_points)
+    pred = from_frame(policy.predict(state, goal), frame_anchors(representation, pairs))[0]
+    grasp, clamped = clamp_grasp(Grasp.from_normalized(pred), world_limits(world))
     world.grasp(grasp)
     after = perceive_clusters(world, seed=seed, previous=case.perceived)
     res = np.asarray(after.clusters, np.float32)

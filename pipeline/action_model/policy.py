@@ -12,7 +12,7 @@ import numpy as np
 
 from pipeline.world.base import Grasp
 
-from .representation import StackPairs, make_inputs
+from .representation import StackPairs, frame_anchors, from_frame, make_inputs
 
 
 class DirectPolicy:
@@ -58,8 +58,10 @@ class GraspPredictor:
 
     def predict_grasps(self, clusters: np.ndarray, subgoals: np.ndarray, selected) -> list[Grasp]:
         """clusters, subgoals: (B, K, P, 3) metres; selected: (B,) cluster indices -> B Grasps."""
-        state, goal = make_inputs(self.representation, StackPairs(clusters, subgoals, selected), self.n_points)
-        return [Grasp.from_normalized(a) for a in self.policy.predict(state, goal)]
+        pairs = StackPairs(clusters, subgoals, selected)
+        state, goal = make_inputs(self.representation, pairs, self.n_points)
+        pred = from_frame(self.policy.predict(state, goal), frame_anchors(self.representation, pairs))
+        return [Grasp.from_normalized(a) for a in pred]
 
     def predict_grasp(self, clusters: np.ndarray, subgoal: np.ndarray, cluster: int) -> Grasp:
         """clusters, subgoal: (K, P, 3) metres, the current clusters and the sub-goal; cluster: the

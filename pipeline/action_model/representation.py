@@ -5,6 +5,14 @@
 - ``full``: the whole clay (all K clusters together) downsampled by farthest point sampling: (T, n, 3).
 - ``flow``: the selected state cluster with its coherent-point-drift displacement toward the goal
   cluster as extra features: state input [xyz, flow] and goal input [xyz + flow, flow], (T, n, 6).
+- ``context``: the whole clay before and after (as ``full``), expressed in the frame of the selected
+  state cluster's centroid, and the grasp point predicted as an offset from that centroid: the model
+  sees where to act (the frame's origin) and the clay around it. Not in the paper; it is the Cluster
+  representation's focus with the Full representation's view (see reports/table1/README.md).
+
+Representations in ``FRAMED`` express their actions in that frame too: ``frame_anchors`` gives each
+item's anchor, ``to_frame`` / ``from_frame`` move normalised actions into and out of it, so a policy
+trained on framed inputs predicts framed actions and every caller turns them back into world grasps.
 
 A *pair source* is any object with ``selected_pairs() -> (state (T, P, 3), goal (T, P, 3))`` and
 ``full_pairs() -> iterator of (state (K*P, 3), goal (K*P, 3))``; the grasp dataset and the
@@ -22,7 +30,8 @@ from pipeline.geometry.sampling import farthest_point_sampling
 
 from .flow import flow_fields
 
-REPRESENTATIONS = ("cluster", "full", "flow")
+REPRESENTATIONS = ("cluster", "full", "flow", "context")
+FRAMED = ("context",)  # representations whose inputs and actions are relative to an anchor
 
 
 class PairSource(Protocol):
@@ -66,11 +75,13 @@ def make_inputs(representation: str, source: PairSource, n_points: int,
     ``flow`` (T, P, 3) may be passed in (a cache of ``compute_flow``) for the flow representation.
     """
     check_representation(representation)
-    if representation == "full":
+    if representation in ("full", "context"):
+        anchors = frame_anchors(representation, source)
         s_out, g_out = [], []
-        for s, g in source.full_pairs():
-            s_out.append(subsample(s, n_points))
-            g_out.append(subsample(g, n_points))
+        for i, (s, g) in enumerate(source.full_pairs()):
+            shift = anchors[i] if anchors is not None else np.zeros(3, np.float32)
+            s_out.append(subsample(s, n_points) - shift)
+            g_out.append(subsample(g, n_points) - shift)
         if not s_out:
             return np.zeros((0, n_points, 3), np.float32), np.zeros((0, n_points, 3), np.float32)
         return np.stack(s_out), np.stack(g_out)
@@ -91,6 +102,56 @@ def make_inputs(representation: str, source: PairSource, n_points: int,
     if not s_out:
         return np.zeros((0, n_points, 6), np.float32), np.zeros((0, n_points, 6), np.float32)
     return np.stack(s_out).astype(np.float32), np.stack(g_out).astype(np.float32)
+
+
+def frame_anchors(representation: str, source: PairSource) -> np.ndarray | None:
+    """(T, 3) float32 metres: each item's frame origin (the selected state cluster's centroid) for a
+    representation in FRAMED; None for the others (world frame)."""
+    if check_representation(representation) not in FRAMED:
+        return None
+    states, _ = source.selected_pairs()
+    if len(states) == 0:
+        return np.zeros((0, 3), np.float32)
+    return np.asarray(states, np.float64).mean(axis=1).astype(np.float32)
+
+
+def _normalized_xyz(anchors: np.ndarray) -> np.ndarray:
+    from pipeline.world.base import action_bounds_arrays
+
+    lo, hi = action_bounds_arrays()
+    return (2.0 * (np.asarray(anchors, np.float64) - lo[:3]) / (hi[:3] - lo[:3]) - 1.0).astype(np.float32)
+
+
+def to_frame(actions: np.ndarray, anchors: np.ndarray | None) -> np.ndarray:
+    """Normalised world actions (T, 5) -> the frame of ``anchors`` (T, 3) metres: x, y, z become the
+    offset from the anchor in normalised units; rz and d are unchanged. None: unchanged."""
+    actions = np.asarray(actions, np.float32)
+    if anchors is None:
+        return actions
+    out = actions.copy()
+    out[:, :3] -= _normalized_xyz(anchors)
+    return out
+
+
+def from_frame(actions: np.ndarray, anchors: np.ndarray | None) -> np.ndarray:
+    """Inverse of ``to_frame``: framed actions (T, 5) -> normalised world actions, clipped to [-1, 1]."""
+    actions = np.asarray(actions, np.float32)
+    if anchors is None:
+        return actions
+    out = actions.copy()
+    out[:, :3] = np.clip(out[:, :3] + _normalized_xyz(anchors), -1.0, 1.0)
+    return out
+
+
+def model_config_for(name_or_cfg, representation: str):
+    """The ModelConfig a representation trains: a framed representation supplies its own frame, so a
+    centred architecture's centring (on the whole clay's centroid) is turned off for it."""
+    from dataclasses import replace
+
+    from .model import ModelConfig, model_config
+
+    cfg = name_or_cfg if isinstance(name_or_cfg, ModelConfig) else model_config(name_or_cfg)
+    return replace(cfg, centre=False) if check_representation(representation) in FRAMED else cfg
 
 
 def compute_flow(states: np.ndarray, goals: np.ndarray, max_iter: int = 50) -> np.ndarray:

@@ -25,12 +25,14 @@ from pipeline.common.io import append_jsonl, read_jsonl, write_json
 from pipeline.world.base import ACTION_KEYS
 
 from .evaluate import GoalConfig, mse, mse_per_dim
-from .representation import REPRESENTATIONS, check_representation
+from .representation import REPRESENTATIONS, check_representation, frame_anchors, from_frame
 from .train import MODES, ActionConfig, PretrainConfig
+
+POLICY_KEYS = ("vinn", "nn_greedy", *MODES)  # the rows trained per representation (Random is apart)
 
 MODEL_LABELS = {"vinn": "VINN", "nn_greedy": "NN-greedy", "frozen": "DM frozen", "unfrozen": "DM unfrozen",
                 "end_to_end": "DM end-to-end", "random": "Random"}
-REP_LABELS = {"flow": "Flow", "cluster": "Cluster", "full": "Full", "-": "-"}
+REP_LABELS = {"flow": "Flow", "cluster": "Cluster", "full": "Full", "context": "Context", "-": "-"}
 COLUMNS = ["representation", "model", "val_mse", "val_mse_std", "test_mse", "test_mse_std", "cd", "cd_std",
            "emd", "emd_std", "hd", "hd_std", "moved_toward_goal"]
 
@@ -72,6 +74,11 @@ class _Results:
         self.mse[(row["seed"], row["representation"], row["model"])] = row
         append_jsonl(self.mse_path, row)
 
+    def complete(self, seed: int, rep: str, goal_runs: int, keys: tuple[str, ...] = POLICY_KEYS) -> bool:
+        """Whether every row of (seed, rep) is recorded: MSE and, when asked for, each goal run."""
+        return all((seed, rep, k) in self.mse and all((seed, rep, k, i) in self.goal for i in range(goal_runs))
+                   for k in keys)
+
     def add_goal(self, row: dict) -> None:
         self.goal[(row["seed"], row["representation"], row["model"], row["run"])] = row
         append_jsonl(self.goal_path, row)
@@ -84,7 +91,7 @@ def _policies_for(cfg: Table1Config, ds, rep: str, seed: int, work: Path, progre
     from .checkpoint import load_checkpoint
     from .policy import DirectPolicy
     from .pretrain_data import PretrainSet
-    from .train import build_pretrain_set, dataset_inputs, pretrain, train_actions
+    from .train import build_pretrain_set, dataset_inputs, dataset_targets, pretrain, train_actions
 
     base = work / f"seed{seed}"
     set_path = base / "pretrain_set.npz"
@@ -110,7 +117,7 @@ def _policies_for(cfg: Table1Config, ds, rep: str, seed: int, work: Path, progre
     tr = ds.part("train")
     s, g = dataset_inputs(tr, rep, model.cfg.n_points, cache)
     for name in ("vinn", "nn_greedy"):
-        out[name] = (BASELINES.create(name, model=model, k=cfg.knn_k, seed=seed).fit(s, g, tr.actions_normalized()),
+        out[name] = (BASELINES.create(name, model=model, k=cfg.knn_k, seed=seed).fit(s, g, dataset_targets(tr, rep)),
                      model.cfg.n_points)
     return out
 
@@ -137,13 +144,17 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
     work, out = Path(cfg.work), Path(cfg.out)
     work.mkdir(parents=True, exist_ok=True)
     command = command or sys.argv
+    _check_same_data(work, ds)
     write_json(work / "config.json", {"config": to_dict(cfg), "command": command, "debug": debug})
     res = _Results(work)
     log = (lambda m: print(f"[table1] {m}", file=sys.stderr, flush=True)) if progress else (lambda m: None)
     t0 = time.perf_counter()
 
     cases = world = None
-    if cfg.goal_experiment:
+    goal_runs = cfg.goals.runs if cfg.goal_experiment else 0
+    todo = (any(not res.complete(s, r, goal_runs) for s in cfg.seeds for r in cfg.representations)
+            or any(not res.complete(s, "-", goal_runs, keys=("random",)) for s in cfg.seeds))
+    if cfg.goal_experiment and todo:  # a run that only rewrites the report needs no world
         from .evaluate import make_goal_cases
         from .grasp_data import make_world
 
@@ -157,8 +168,9 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
             row = {"seed": seed, "representation": rep, "model": key}
             for split in ("val", "test"):
                 part = ds.part(split)
-                s, g = dataset_inputs(part, rep if rep != "-" else "cluster", n_points, work / "cache")
-                pred, target = policy.predict(s, g), part.actions_normalized()
+                r = rep if rep != "-" else "cluster"
+                s, g = dataset_inputs(part, r, n_points, work / "cache")
+                pred, target = from_frame(policy.predict(s, g), frame_anchors(r, part)), part.actions_normalized()
                 row[f"{split}_mse"] = mse(pred, target)
                 row[f"{split}_mse_dims"] = mse_per_dim(pred, target)
             res.add_mse(row)
@@ -174,14 +186,45 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
     for seed in cfg.seeds:
         torch.manual_seed(seed)
         for rep in cfg.representations:
+            if res.complete(seed, rep, goal_runs):
+                log(f"seed {seed} {rep}: every row is recorded in {work}; not retrained")
+                continue
             pols = _policies_for(cfg, ds, rep, seed, work, progress, log)
-            for key in ("vinn", "nn_greedy", *MODES):
+            for key in POLICY_KEYS:
                 log(f"seed {seed} {rep}: evaluating {MODEL_LABELS[key]}")
                 evaluate(seed, rep, key, *pols[key])
         evaluate(seed, "-", "random", BASELINES.create("random", seed=seed), 32)
     rows = aggregate(res, cfg)
     write_report(out, rows, cfg, res, ds, command=command, debug=debug, seconds=time.perf_counter() - t0)
     return out
+
+
+def dataset_fingerprint(ds) -> str:
+    """A short hash of the dataset's episodes, selections, actions and clouds: two runs report on the
+    same data exactly when their fingerprints agree."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for a in (ds.episode, ds.selected, ds.actions, ds.state_clusters, ds.next_clusters):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def _check_same_data(work: Path, ds) -> None:
+    """Recorded results are reused only on the data they were computed on: work/dataset.json holds the
+    fingerprint of the first run's dataset, and a different dataset is refused (nothing is overwritten)."""
+    from pipeline.common.io import read_json
+
+    path = work / "dataset.json"
+    fp = dataset_fingerprint(ds)
+    if path.exists():
+        old = read_json(path).get("fingerprint")
+        if old != fp:
+            raise InputError(f"the work folder's results were computed on another dataset (fingerprint {old}, "
+                             f"this one {fp}); use a new --work folder", file=str(path), field="fingerprint",
+                             value=fp)
+        return
+    write_json(path, {"fingerprint": fp, "tuples": len(ds)})
 
 
 def _mean_std(v: list[float]) -> tuple[float, float]:
@@ -193,7 +236,7 @@ def _mean_std(v: list[float]) -> tuple[float, float]:
 
 def aggregate(res: _Results, cfg: Table1Config) -> list[dict]:
     """One row per (representation, model) in the paper's order, Random last."""
-    keys = [(rep, m) for rep in cfg.representations for m in ("vinn", "nn_greedy", *MODES)] + [("-", "random")]
+    keys = [(rep, m) for rep in cfg.representations for m in POLICY_KEYS] + [("-", "random")]
     rows = []
     for rep, m in keys:
         mrows = [r for (s, rr, mm), r in res.mse.items() if rr == rep and mm == m and s in cfg.seeds]
@@ -232,6 +275,7 @@ def write_report(out: Path, rows: list[dict], cfg: Table1Config, res: _Results, 
     tmp.replace(out / "table1.csv")
     write_json(out / "config.json", {"config": to_dict(cfg), "command": command, "debug": debug,
                                      "dataset": {"path": cfg.data, "tuples": len(ds),
+                                                 "fingerprint": dataset_fingerprint(ds),
                                                  **{s: len(ds.part(s)) for s in ("train", "val", "test")},
                                                  "collect": to_dict(ds.config)}})
     write_json(out / "results.json", {"mse": list(res.mse.values()), "goal_runs": list(res.goal.values())})
@@ -269,6 +313,11 @@ def write_report(out: Path, rows: list[dict], cfg: Table1Config, res: _Results, 
         if dmf and o:
             lines.append(f"- Cluster vs {rep} DM frozen test MSE: {dmf['test_mse']:.4g} vs {o['test_mse']:.4g} "
                          f"({'Cluster better' if dmf['test_mse'] < o['test_mse'] else 'Cluster NOT better'}).")
+    ctx = [r for r in rows if r["representation"] == "Context" and r["model"].startswith("DM")]
+    if rand and ctx:
+        best = min(ctx, key=lambda r: r["test_mse"])
+        lines.append(f"- Context (whole clay in the selected cluster's frame; not in the paper): best "
+                     f"{best['model']} test MSE {best['test_mse']:.4g}, Random / it {rand['test_mse'] / best['test_mse']:.1f}x.")
     if dmf and rand and not math.isnan(dmf["moved_toward_goal"]):
         nn = next((r for r in rows if r["representation"] == "Cluster" and r["model"] == "NN-greedy"), None)
         lines.append(f"- Moved toward the sub-goal: Cluster DM frozen {dmf['moved_toward_goal']:.2f}, "

@@ -24,7 +24,7 @@ from pipeline.common.io import append_jsonl, read_jsonl, write_json
 from pipeline.common.seeding import make_rng
 
 from .checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
-from .representation import check_representation, input_dim, make_inputs
+from .representation import check_representation, frame_anchors, input_dim, make_inputs, model_config_for, to_frame
 
 MODES = ("frozen", "unfrozen", "end_to_end")
 
@@ -107,6 +107,12 @@ def dataset_inputs(ds, representation: str, n_points: int, cache_dir: str | Path
         _INPUT_MEMO.clear()
     _INPUT_MEMO[key] = out
     return out
+
+
+def dataset_targets(ds, representation: str) -> np.ndarray:
+    """The normalised actions (T, 5) a policy on ``representation`` is trained toward: world actions,
+    or for a framed representation the same actions in each item's frame (representation.to_frame)."""
+    return to_frame(ds.actions_normalized(), frame_anchors(representation, ds))
 
 
 def _load_grasp_dataset(path: str):
@@ -276,7 +282,7 @@ def pretrain(cfg: PretrainConfig, out: str | Path, *, resume: bool = False, debu
     check_representation(cfg.representation)
     run = _Run(out, "pretrain", cfg, resume)
     torch.manual_seed(cfg.seed)
-    model = create_model(cfg.model, in_dim=input_dim(cfg.representation))
+    model = create_model(model_config_for(cfg.model, cfg.representation), in_dim=input_dim(cfg.representation))
     set_path = run.out / "pretrain_set.npz"
     if pairs is None:  # built once per run folder; a caller passing pairs (table1) stores them itself
         pairs = PretrainSet.load(set_path) if set_path.exists() else build_pretrain_set(cfg, progress)
@@ -314,7 +320,8 @@ def build_action_model(cfg: ActionConfig):
         raise InputError(f"unknown mode '{cfg.mode}'. Available: {', '.join(MODES)}", field="mode")
     torch.manual_seed(cfg.seed)
     if cfg.mode == "end_to_end":
-        return create_model(cfg.model, in_dim=input_dim(cfg.representation)), cfg.model
+        return create_model(model_config_for(cfg.model, cfg.representation),
+                            in_dim=input_dim(cfg.representation)), cfg.model
     if not cfg.pretrained:
         raise InputError(f"mode '{cfg.mode}' needs a pre-training checkpoint (--pretrained PATH)", field="pretrained")
     model, blob = load_checkpoint(cfg.pretrained)
@@ -357,13 +364,13 @@ def train_actions(cfg: ActionConfig, out: str | Path, *, resume: bool = False, d
     if cfg.mode == "frozen":  # the frozen embedding maps each input to a fixed latent: embed once, train the MLP
         from .baselines import embed_batches
 
-        train = (embed_batches(model, s_tr, g_tr), state_anchors(s_tr), tr.actions_normalized())
+        train = (embed_batches(model, s_tr, g_tr), state_anchors(s_tr), dataset_targets(tr, cfg.representation))
         val = (embed_batches(model, s_va, g_va) if len(va) else np.zeros((0, model.cfg.latent_dim), np.float32),
-               state_anchors(s_va), va.actions_normalized())
+               state_anchors(s_va), dataset_targets(va, cfg.representation))
         loss_fn = _latent_action_loss
     else:
-        train = (s_tr, g_tr, tr.actions_normalized())
-        val = (s_va, g_va, va.actions_normalized())
+        train = (s_tr, g_tr, dataset_targets(tr, cfg.representation))
+        val = (s_va, g_va, dataset_targets(va, cfg.representation))
         loss_fn = _action_loss
     fit(model, opt, train, val, loss_fn, run=run, epochs=cfg.epochs, batch_size=cfg.batch_size, seed=cfg.seed,
         max_steps=cfg.max_steps_per_epoch, progress=progress, save_kw=save_kw)

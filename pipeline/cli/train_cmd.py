@@ -13,6 +13,10 @@ import sys
 
 from pipeline.cli.options import add_world_options
 
+# pipeline.action_model.representation.REPRESENTATIONS, spelled out: importing it loads torch (a test
+# keeps the two equal)
+REPRESENTATION_CHOICES = ("cluster", "full", "flow", "context")
+
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="JSON file with the run config (locked keys)")
@@ -44,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     pr.add_argument("--data", default=None, help="grasp dataset folder (base clouds from its train split)")
     pr.add_argument("--out", required=True, help="run folder (config.json, metrics.jsonl, best.pt, last.pt)")
     pr.add_argument("--model", default=None, help="architecture name (see `sculpt train models`) or JSON path")
-    pr.add_argument("--representation", choices=("cluster", "full", "flow"), default=None)
+    pr.add_argument("--representation", choices=REPRESENTATION_CHOICES, default=None)
     pr.add_argument("--seed", type=int, default=None)
     pr.add_argument("--resume", action="store_true", help="continue the run in --out")
     _add_common(pr)
@@ -56,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument("--mode", choices=("frozen", "unfrozen", "end_to_end"), default=None)
     a.add_argument("--pretrained", default=None, help="pre-training checkpoint (best.pt) for frozen/unfrozen")
     a.add_argument("--model", default=None, help="architecture for end_to_end")
-    a.add_argument("--representation", choices=("cluster", "full", "flow"), default=None)
+    a.add_argument("--representation", choices=REPRESENTATION_CHOICES, default=None)
     a.add_argument("--seed", type=int, default=None)
     a.add_argument("--resume", action="store_true", help="continue the run in --out")
     _add_common(a)
@@ -146,6 +150,7 @@ def _evaluate(args) -> int:
     from pipeline.action_model.evaluate import mse
     from pipeline.action_model.grasp_data import load_dataset
     from pipeline.action_model.policy import DirectPolicy
+    from pipeline.action_model.representation import frame_anchors, from_frame
     from pipeline.action_model.train import dataset_inputs
 
     _torch(args)
@@ -155,7 +160,8 @@ def _evaluate(args) -> int:
     for split in ("train", "val", "test"):
         part = ds.part(split)
         s, g = dataset_inputs(part, pol.representation, pol.model.cfg.n_points)
-        out[f"{split}_mse"] = mse(pol.predict(s, g), part.actions_normalized()) if len(part) else None
+        pred = from_frame(pol.predict(s, g), frame_anchors(pol.representation, part))
+        out[f"{split}_mse"] = mse(pred, part.actions_normalized()) if len(part) else None
         out[f"{split}_n"] = len(part)
     print(json.dumps(out))
     return 0

@@ -16,10 +16,11 @@ from pipeline.geometry.distances import chamfer
 from pipeline.geometry.modify import Modification, apply_modification
 
 AXES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+DIAGONALS = ((0.7071067811865476, 0.7071067811865476, 0.0), (0.7071067811865476, -0.7071067811865476, 0.0))
 CANDIDATE_DIRECTIONS = {
     "lengthen": AXES,
     "shorten": AXES,
-    "thin": AXES[:2],
+    "thin": AXES[:2] + DIAGONALS,  # diagonal bars (the X) thin across a diagonal
     "flatten": ((0.0, 0.0, -1.0),),
 }
 WEIGHTS = (0.25, 0.5, 1.0)
