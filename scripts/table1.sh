@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The committed Table 1 (reports/table1/): collect the grasp set at the default preset, then train and
-# evaluate every row, one process per training seed (the 2-core VM runs two at once), then one last
-# call that reuses every recorded result and writes the report. Every step resumes where it stopped.
+# evaluate every row (four representations: the paper's Cluster, Full, Flow, and Context), one process
+# per training seed (the 2-core VM runs two at once), then one last call that reuses every recorded
+# result and writes the report. Every step resumes where it stopped. On the 2-core VM: about 15-20 min
+# of collection and 1 h 50 min of training and evaluation.
 #
 #   bash scripts/table1.sh            # the committed run: 1000 tuples, seeds 0 and 1
 #   SEEDS="0 1 2" bash scripts/table1.sh
