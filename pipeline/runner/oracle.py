@@ -70,8 +70,8 @@ def point_spacing(points: np.ndarray) -> float:
 
 def run_width(points: np.ndarray, point: np.ndarray, rz: float, spacing: float) -> float:
     """Width (m) of the solid ``points`` (M, 3) along the closing axis (cos rz, sin rz, 0) through ``point``:
-    the contiguous run of points near the axis that holds the point (gaps under two sampling steps),
-    plus one step for the samples' own extent; 0 when no point lies near ``point``.
+    the contiguous run of points near the axis that holds the point (gaps under 1.6 sampling steps,
+    and at least MIN_GAP), plus one step for the samples' own extent; 0 when no point lies near ``point``.
 
     Unlike grasp_data.local_width, other parts of the shape further along the axis do not count: the
     far bar of an X is not between the fingertips."""
@@ -99,13 +99,13 @@ def candidate_centres(particles: np.ndarray, goal: np.ndarray, cells=None, max_e
     well-separated clay points lying furthest outside the goal."""
     from scipy.spatial import cKDTree
 
-    from pipeline.world.base import CELL_SIZE
+    from pipeline.world.base import CELL_SIZE, cell_center
 
     pts = np.asarray(particles, np.float64)
     tree = cKDTree(pts)
     out: list[np.ndarray] = []
-    for i, j, k in cells or []:
-        c = np.array([(i - 2) * CELL_SIZE, (j - 2) * CELL_SIZE, (k + 0.5) * CELL_SIZE])
+    for cell in cells or []:
+        c = np.asarray(cell_center(cell), np.float64)
         if tree.query_ball_point(c, 0.5 * CELL_SIZE, return_length=True) > 0:
             out.append(c)
     excess, _ = cKDTree(goal).query(pts)
