@@ -163,10 +163,15 @@ def test_table1_debug_writes_every_row(tmp_path):
 
 
 @pytest.mark.slow
-def test_table1_debug_with_synthetic_goals_in_the_world(tmp_path):
+@pytest.mark.parametrize("subgoal", ["modification", "grasp"])
+def test_table1_debug_with_synthetic_goals_in_the_world(tmp_path, subgoal):
+    from pipeline.action_model.evaluate import GoalConfig
+
     cfg = Table1Config(data=SAMPLE, out=str(tmp_path / "report"), work=str(tmp_path / "work"),
-                       representations=("cluster",))
+                       representations=("cluster",), goals=GoalConfig(subgoal=subgoal))
     out = run_table1(cfg, debug=True, progress=False)
+    name = "goal_runs.jsonl" if subgoal == "modification" else "goal_runs-grasp.jsonl"
+    assert [p.name for p in (tmp_path / "work").glob("goal_runs*.jsonl")] == [name]
     rows = list(csv.DictReader(open(out / "table1.csv")))
     for r in rows:
         assert float(r["cd"]) > 0 and float(r["hd"]) >= float(r["cd"]) / 2
@@ -198,3 +203,29 @@ def test_region_points_is_the_voronoi_cell_of_the_selected_centroid():
     assert np.allclose(region_points(clay, centroids, 0)[:, 0], [0.001, 0.009])
     assert np.allclose(region_points(clay, centroids, 1)[:, 0], [0.011, 0.03])
     assert len(region_points(clay[:2], centroids, 1)) == 2  # the clay left the region: all of it
+
+
+def test_grasp_subgoals_are_reached_by_the_hidden_grasp():
+    """Sub-goals made by a hidden grasp: executing that grasp again moves the region to its sub-goal
+    (the world is deterministic); a grasp beside the clay leaves it where it was."""
+    from pipeline.action_model.evaluate import GoalConfig, make_goal_cases, run_policy_on_case
+    from pipeline.world.base import normalize_actions
+
+    cfg = GoalConfig(preset="ci", shapes=("cube", "ring"), inits=1, runs=2, subgoal="grasp")
+    cases, world = make_goal_cases(cfg)
+    assert all(c.modification["function"] == "grasp" for c in cases)
+
+    class Fixed:
+        def __init__(self, grasp):
+            self.a = normalize_actions(np.array([[grasp[k] for k in ("x", "y", "z", "rz", "d")]]))
+
+        def predict(self, state, goal):
+            return self.a
+
+    for case in cases:
+        hidden = run_policy_on_case(Fixed(case.modification["grasp"]), "cluster", 32, case, world, cfg, seed=0)
+        assert hidden["moved"] and hidden["region_cd_after"] < hidden["region_cd_before"]
+        away = dict(case.modification["grasp"], x=0.06, y=0.06)  # the action box's corner: no clay there
+        assert not run_policy_on_case(Fixed(away), "cluster", 32, case, world, cfg, seed=0)["moved"]
+    with pytest.raises(InputError, match="sub-goal kind"):
+        make_goal_cases(GoalConfig(subgoal="dream"))

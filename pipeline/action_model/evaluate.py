@@ -3,7 +3,10 @@ synthetic-goal experiment (its synthetic-goal columns).
 
 Synthetic goals: for each unseen shape (the prior's ring = circle, triangle, column, star, cube) and
 initialisation, the clay is built in a fresh world and perceived; a random modification of one cluster
-(the modification API) makes the sub-goal. Every policy then starts from the same snapshot, predicts a
+(the modification API) makes the sub-goal (``subgoal="modification"``, the paper's), or a hidden grasp,
+drawn as the collection draws them and executed from the same state, does (``subgoal="grasp"``: a
+sub-goal some grasp is known to reach, so the experiment asks whether a policy recovers that grasp
+from what it did to the clay; the hidden grasp scores "moved" nearly always). Every policy then starts from the same snapshot, predicts a
 grasp for (selected cluster, sub-goal cluster), the grasp is executed, and the result is perceived.
 Reported per run: CD, EMD, HD (metres) between the sub-goal's complete cloud and the result's, and
 whether the selected region moved toward its sub-goal: the region is the part of the perceived clay
@@ -57,6 +60,7 @@ class GoalConfig:
     inits: int = 2  # initialisations per shape (world seeds)
     runs: int = 10  # runs per model: the shape x init cases, cycled
     weight: tuple[float, float] = (0.3, 0.8)  # modification weight range of the sub-goals
+    subgoal: str = "modification"  # modification (the paper's) | grasp (the result of a hidden grasp)
     distance_points: int = 1024  # both complete clouds are FPS-downsampled to this for CD/EMD/HD
     seed: int = 0
 
@@ -84,8 +88,43 @@ def _sample_subgoal(clusters: np.ndarray, rng: np.random.Generator, weight: tupl
     return apply_modification(clusters, mod), mod
 
 
+SUBGOAL_KINDS = ("modification", "grasp")
+
+
+def _grasp_subgoal(world, per, rng: np.random.Generator):
+    """Execute a grasp drawn as the collection draws them (grasp_data.sample_grasp), perceive the result,
+    and return (sub-goal stack (K, P, 3) indexed like ``per``'s clusters, selected cluster, the grasp's
+    record); the world is left after the grasp (the caller restores its snapshot)."""
+    from pipeline.common.errors import InputError
+
+    from .grasp_data import CollectConfig, sample_grasp
+
+    clusters = np.asarray(per.clusters, np.float32)
+    for _ in range(20):
+        grasp, sel = sample_grasp(clusters, np.asarray(per.clay), CollectConfig(), rng, **world_limits(world))
+        try:
+            world.grasp(grasp)
+            break
+        except InputError:  # refused (e.g. the plates would hit the table): draw again
+            continue
+    else:
+        raise RuntimeError("no executable hidden grasp in 20 draws")
+    after = perceive_clusters(world, seed=int(rng.integers(2 ** 31)), previous=per)
+    res = np.asarray(after.clusters, np.float32)
+    if after.from_previous is not None:
+        order = np.asarray(after.from_previous, np.int64)
+    else:  # clustered afresh: each previous region is the nearest new centroid
+        order = np.array([match_cluster(res.mean(1), c) for c in clusters.mean(1)], np.int64)
+    return res[order], int(sel), {"function": "grasp", "grasp": grasp.to_dict()}
+
+
 def make_goal_cases(cfg: GoalConfig, world_factory: Callable = make_world) -> tuple[list[GoalCase], object]:
     """Build the cases (each with a world snapshot) and return them with the one world they restore into."""
+    from pipeline.common.errors import InputError
+
+    if cfg.subgoal not in SUBGOAL_KINDS:
+        raise InputError(f"unknown sub-goal kind '{cfg.subgoal}'. Available: {', '.join(SUBGOAL_KINDS)}",
+                         field="goals.subgoal", value=cfg.subgoal)
     cases, world = [], None
     combos = [(s, i) for s in cfg.shapes for i in range(cfg.inits)]
     for r in range(cfg.runs):
@@ -96,9 +135,15 @@ def make_goal_cases(cfg: GoalConfig, world_factory: Callable = make_world) -> tu
         build_shape(world, template_occupancy(shape))
         per = perceive_clusters(world, seed=int(rng.integers(2 ** 31)))
         clusters = np.asarray(per.clusters, np.float32)
-        subgoal, mod = _sample_subgoal(clusters, rng, cfg.weight)
-        cases.append(GoalCase(shape, init, wseed, clusters, subgoal.astype(np.float32), int(mod.cluster),
-                              mod.to_dict(), world.snapshot(), per))
+        snap = world.snapshot()
+        if cfg.subgoal == "grasp":
+            subgoal, selected, record = _grasp_subgoal(world, per, rng)
+            world.restore(snap)
+        else:
+            subgoal, mod = _sample_subgoal(clusters, rng, cfg.weight)
+            selected, record = int(mod.cluster), mod.to_dict()
+        cases.append(GoalCase(shape, init, wseed, clusters, np.asarray(subgoal, np.float32), selected, record,
+                              snap, per))
     return cases, world
 
 

@@ -63,10 +63,13 @@ def debug_table1(cfg: Table1Config) -> Table1Config:
 
 
 class _Results:
-    """results.jsonl / goal_runs.jsonl under work, keyed so a rerun skips what is recorded."""
+    """results.jsonl / goal_runs.jsonl (goal_runs-grasp.jsonl for grasp sub-goals) under work, keyed so a
+    rerun skips what is recorded."""
 
-    def __init__(self, work: Path):
-        self.mse_path, self.goal_path = work / "results.jsonl", work / "goal_runs.jsonl"
+    def __init__(self, work: Path, subgoal: str = "modification"):
+        # each kind of synthetic sub-goal has its own runs; the paper's (modification) keeps the plain name
+        goal_file = "goal_runs.jsonl" if subgoal == "modification" else f"goal_runs-{subgoal}.jsonl"
+        self.mse_path, self.goal_path = work / "results.jsonl", work / goal_file
         self.mse = {(r["seed"], r["representation"], r["model"]): r for r in read_jsonl(self.mse_path)}
         self.goal = {(r["seed"], r["representation"], r["model"], r["run"]): r for r in read_jsonl(self.goal_path)}
 
@@ -146,7 +149,7 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
     command = command or sys.argv
     _check_same_data(work, ds)
     write_json(work / "config.json", {"config": to_dict(cfg), "command": command, "debug": debug})
-    res = _Results(work)
+    res = _Results(work, cfg.goals.subgoal)
     log = (lambda m: print(f"[table1] {m}", file=sys.stderr, flush=True)) if progress else (lambda m: None)
     t0 = time.perf_counter()
 
@@ -287,7 +290,8 @@ def write_report(out: Path, rows: list[dict], cfg: Table1Config, res: _Results, 
         f"(train {len(ds.part('train'))}, val {len(ds.part('val'))}, test {len(ds.part('test'))}; "
         f"test shapes unseen in training), preset `{ds.config.preset}`. Model `{cfg.model}`, seeds "
         f"{list(cfg.seeds)}. MSE on actions normalised to [-1, 1] (mean +- std over seeds); "
-        + (f"synthetic goals: {cfg.goals.runs} runs per model per seed at preset `{cfg.goals.preset}` on unseen "
+        + (f"synthetic goals ({'a hidden grasp' if cfg.goals.subgoal == 'grasp' else 'a modification'} makes "
+           f"each sub-goal): {cfg.goals.runs} runs per model per seed at preset `{cfg.goals.preset}` on unseen "
            f"shapes {', '.join(cfg.goals.shapes)} (mean +- std over runs)." if cfg.goal_experiment
            else "the synthetic-goal experiment was not run (--no-goals)."),
         "",
