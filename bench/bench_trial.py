@@ -156,7 +156,9 @@ def replayed_distances(trial: str | Path, captures: int = 4) -> dict:
     from pipeline.perception import PerceptionConfig, isolate_clay
     from pipeline.prior import shape_prior
     from pipeline.prior.base import voxelize
+    from pipeline.runner.steps import recorded_actions
     from pipeline.runner.trial import config_of_trial, make_world
+    from pipeline.trial import TrialReader
     from pipeline.world.base import Grasp
     from pipeline.world.observe import capture
 
@@ -164,10 +166,7 @@ def replayed_distances(trial: str | Path, captures: int = 4) -> dict:
     prior = shape_prior(cfg.prompt, name=cfg.prior, seed=cfg.seed)
     goal = np.asarray(prior.cloud, np.float64)
     occ = np.asarray(prior.occupancy, bool)
-    from pipeline.trial import TrialReader
-
-    steps = TrialReader(trial).steps()
-    actions = [{k: st.action[k] for k in ("kind", "cell", "grasp") if k in st.action} for st in steps]
+    actions = recorded_actions(trial)
     world = make_world(cfg)
     n_place = sum(a["kind"] == "place" for a in actions)
 
@@ -191,6 +190,7 @@ def replayed_distances(trial: str | Path, captures: int = 4) -> dict:
             out.update(measure("coarse"))
     out.update(measure("final"))
     # the replay is the trial's clay when its last capture is the recorded one, point for point
+    steps = TrialReader(trial).steps()
     recorded = steps[-1].cloud()[0] if steps else np.zeros((0, 3))
     out["replay_exact"] = bool(obs is not None and np.array_equal(np.asarray(obs.points, np.float32),
                                                                   np.asarray(recorded, np.float32)))

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from pipeline.common.errors import InputError
-from pipeline.world.base import Grasp, cell_center, check_cell, denormalize_actions, normalize_actions
+from pipeline.world.base import (Grasp, cell_center, check_cell, denormalize_actions, normalize_actions,
+                                 normalize_positions)
 
 
 def test_cell_centres_follow_design():
@@ -26,6 +27,7 @@ def test_normalisation_roundtrip(rng):
     n = normalize_actions(a)
     assert n.min() >= -1 and n.max() <= 1
     np.testing.assert_allclose(denormalize_actions(n), a, atol=1e-6)
+    np.testing.assert_array_equal(normalize_positions(a[:, :3]), n[:, :3])  # points in the grasp's x, y, z units
 
 
 def test_grasp_validation_names_field():

@@ -92,23 +92,16 @@ SUBGOAL_KINDS = ("modification", "grasp")
 
 
 def _grasp_subgoal(world, per, rng: np.random.Generator):
-    """Execute a grasp drawn as the collection draws them (grasp_data.sample_grasp), perceive the result,
+    """Execute a grasp drawn as the collection draws them (grasp_data.execute_sampled_grasp), perceive the result,
     and return (sub-goal stack (K, P, 3) indexed like ``per``'s clusters, selected cluster, the grasp's
     record); the world is left after the grasp (the caller restores its snapshot)."""
-    from pipeline.common.errors import InputError
-
-    from .grasp_data import CollectConfig, sample_grasp
+    from .grasp_data import CollectConfig, execute_sampled_grasp
 
     clusters = np.asarray(per.clusters, np.float32)
-    for _ in range(20):
-        grasp, sel = sample_grasp(clusters, np.asarray(per.clay), CollectConfig(), rng, **world_limits(world))
-        try:
-            world.grasp(grasp)
-            break
-        except InputError:  # refused (e.g. the plates would hit the table): draw again
-            continue
-    else:
-        raise RuntimeError("no executable hidden grasp in 20 draws")
+    cfg = CollectConfig()
+    grasp, sel, _ = execute_sampled_grasp(world, clusters, np.asarray(per.clay), cfg, rng, world_limits(world))
+    if grasp is None:
+        raise RuntimeError(f"no executable hidden grasp in {cfg.max_tries} draws")
     after = perceive_clusters(world, seed=int(rng.integers(2 ** 31)), previous=per)
     res = np.asarray(after.clusters, np.float32)
     if after.from_previous is not None:

@@ -248,6 +248,23 @@ def sample_grasp(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
 
 # --- one episode -----------------------------------------------------------------------------------
 
+def execute_sampled_grasp(world, clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
+                          rng: np.random.Generator, limits: dict) -> tuple[Grasp | None, int, int]:
+    """Draw grasps (``sample_grasp``) until ``world`` executes one, at most ``cfg.max_tries`` draws:
+    (the executed grasp, its selected cluster, draws the world refused); the grasp is None (and the
+    cluster -1) when every draw was refused."""
+    refused = 0
+    for _try in range(cfg.max_tries):
+        grasp, sel = sample_grasp(clusters, clay, cfg, rng, **limits)
+        try:
+            world.grasp(grasp)
+        except InputError:  # the world refuses (e.g. fingertips would hit the table): draw again
+            refused += 1
+            continue
+        return grasp, sel, refused
+    return None, -1, refused
+
+
 def world_limits(world) -> dict:
     """The world's grasp limits: {'z_min': lowest safe z, 'd_max': open width} (metres)."""
     try:
@@ -273,17 +290,10 @@ def collect_episode(cfg: CollectConfig, episode: int) -> dict:
     per = perceive_clusters(world, seed=int(rng.integers(2 ** 31)))
     states, nexts, actions, selected, next_sel, contact, refused = [], [], [], [], [], [], 0
     for _ in range(cfg.grasps_per_shape):
-        done = False
-        for _try in range(cfg.max_tries):
-            grasp, sel = sample_grasp(np.asarray(per.clusters), np.asarray(per.clay), cfg, rng, **limits)
-            try:
-                world.grasp(grasp)
-            except InputError:  # the world refuses (e.g. fingertips would hit the table): draw again
-                refused += 1
-                continue
-            done = True
-            break
-        if not done:
+        grasp, sel, n_refused = execute_sampled_grasp(world, np.asarray(per.clusters), np.asarray(per.clay), cfg,
+                                                      rng, limits)
+        refused += n_refused
+        if grasp is None:
             break
         after = perceive_clusters(world, seed=int(rng.integers(2 ** 31)), previous=per)
         states.append(np.asarray(per.clusters, np.float32))

@@ -27,6 +27,7 @@ import numpy as np
 
 from pipeline.common.errors import InputError
 from pipeline.geometry.sampling import farthest_point_sampling
+from pipeline.world.base import normalize_positions
 
 from .flow import flow_fields
 
@@ -115,13 +116,6 @@ def frame_anchors(representation: str, source: PairSource) -> np.ndarray | None:
     return np.asarray(states, np.float64).mean(axis=1).astype(np.float32)
 
 
-def _normalized_xyz(anchors: np.ndarray) -> np.ndarray:
-    from pipeline.world.base import action_bounds_arrays
-
-    lo, hi = action_bounds_arrays()
-    return (2.0 * (np.asarray(anchors, np.float64) - lo[:3]) / (hi[:3] - lo[:3]) - 1.0).astype(np.float32)
-
-
 def to_frame(actions: np.ndarray, anchors: np.ndarray | None) -> np.ndarray:
     """Normalised world actions (T, 5) -> the frame of ``anchors`` (T, 3) metres: x, y, z become the
     offset from the anchor in normalised units; rz and d are unchanged. None: unchanged."""
@@ -129,7 +123,7 @@ def to_frame(actions: np.ndarray, anchors: np.ndarray | None) -> np.ndarray:
     if anchors is None:
         return actions
     out = actions.copy()
-    out[:, :3] -= _normalized_xyz(anchors)
+    out[:, :3] -= normalize_positions(anchors)
     return out
 
 
@@ -139,7 +133,7 @@ def from_frame(actions: np.ndarray, anchors: np.ndarray | None) -> np.ndarray:
     if anchors is None:
         return actions
     out = actions.copy()
-    out[:, :3] = np.clip(out[:, :3] + _normalized_xyz(anchors), -1.0, 1.0)
+    out[:, :3] = np.clip(out[:, :3] + normalize_positions(anchors), -1.0, 1.0)
     return out
 
 

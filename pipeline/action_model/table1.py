@@ -21,7 +21,7 @@ import numpy as np
 
 from pipeline.common.config import to_dict
 from pipeline.common.errors import InputError
-from pipeline.common.io import append_jsonl, read_jsonl, write_json
+from pipeline.common.io import append_jsonl, read_json, read_jsonl, write_json
 from pipeline.world.base import ACTION_KEYS
 
 from .evaluate import GoalConfig, mse, mse_per_dim
@@ -147,7 +147,8 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
     work, out = Path(cfg.work), Path(cfg.out)
     work.mkdir(parents=True, exist_ok=True)
     command = command or sys.argv
-    _check_same_data(work, ds)
+    fingerprint = dataset_fingerprint(ds)
+    _check_same_data(work, ds, fingerprint)
     write_json(work / "config.json", {"config": to_dict(cfg), "command": command, "debug": debug})
     res = _Results(work, cfg.goals.subgoal)
     log = (lambda m: print(f"[table1] {m}", file=sys.stderr, flush=True)) if progress else (lambda m: None)
@@ -167,13 +168,13 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
     def evaluate(seed: int, rep: str, key: str, policy, n_points: int) -> None:
         from .evaluate import run_policy_on_case
 
+        inputs = rep if rep != "-" else "cluster"  # Random reads no input; it gets the Cluster one
         if (seed, rep, key) not in res.mse:
             row = {"seed": seed, "representation": rep, "model": key}
             for split in ("val", "test"):
                 part = ds.part(split)
-                r = rep if rep != "-" else "cluster"
-                s, g = dataset_inputs(part, r, n_points, work / "cache")
-                pred, target = from_frame(policy.predict(s, g), frame_anchors(r, part)), part.actions_normalized()
+                s, g = dataset_inputs(part, inputs, n_points, work / "cache")
+                pred, target = from_frame(policy.predict(s, g), frame_anchors(inputs, part)), part.actions_normalized()
                 row[f"{split}_mse"] = mse(pred, target)
                 row[f"{split}_mse_dims"] = mse_per_dim(pred, target)
             res.add_mse(row)
@@ -182,9 +183,8 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
         for i, case in enumerate(cases):
             if (seed, rep, key, i) in res.goal:
                 continue
-            r = run_policy_on_case(policy, rep if rep != "-" else "cluster", n_points, case, world, cfg.goals,
-                                   seed=int(1000 * seed + i))
-            res.add_goal({"seed": seed, "representation": rep, "model": key, "run": i, **r})
+            run = run_policy_on_case(policy, inputs, n_points, case, world, cfg.goals, seed=int(1000 * seed + i))
+            res.add_goal({"seed": seed, "representation": rep, "model": key, "run": i, **run})
 
     for seed in cfg.seeds:
         torch.manual_seed(seed)
@@ -198,7 +198,8 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
                 evaluate(seed, rep, key, *pols[key])
         evaluate(seed, "-", "random", BASELINES.create("random", seed=seed), 32)
     rows = aggregate(res, cfg)
-    write_report(out, rows, cfg, res, ds, command=command, debug=debug, seconds=time.perf_counter() - t0)
+    write_report(out, rows, cfg, res, ds, command=command, debug=debug, seconds=time.perf_counter() - t0,
+                 fingerprint=fingerprint)
     return out
 
 
@@ -213,13 +214,11 @@ def dataset_fingerprint(ds) -> str:
     return h.hexdigest()[:16]
 
 
-def _check_same_data(work: Path, ds) -> None:
+def _check_same_data(work: Path, ds, fp: str) -> None:
     """Recorded results are reused only on the data they were computed on: work/dataset.json holds the
-    fingerprint of the first run's dataset, and a different dataset is refused (nothing is overwritten)."""
-    from pipeline.common.io import read_json
-
+    fingerprint ``fp`` of the first run's dataset, and a different dataset is refused (nothing is
+    overwritten)."""
     path = work / "dataset.json"
-    fp = dataset_fingerprint(ds)
     if path.exists():
         old = read_json(path).get("fingerprint")
         if old != fp:
@@ -266,7 +265,7 @@ def _fmt(v: float, scale: float) -> str:
 
 
 def write_report(out: Path, rows: list[dict], cfg: Table1Config, res: _Results, ds, *, command, debug: bool,
-                 seconds: float) -> None:
+                 seconds: float, fingerprint: str) -> None:
     """table1.csv (COLUMNS, SI units), table1.md (paper's scaling), config.json, raw results."""
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / ".table1.csv.tmp"
@@ -278,7 +277,7 @@ def write_report(out: Path, rows: list[dict], cfg: Table1Config, res: _Results, 
     tmp.replace(out / "table1.csv")
     write_json(out / "config.json", {"config": to_dict(cfg), "command": command, "debug": debug,
                                      "dataset": {"path": cfg.data, "tuples": len(ds),
-                                                 "fingerprint": dataset_fingerprint(ds),
+                                                 "fingerprint": fingerprint,
                                                  **{s: len(ds.part(s)) for s in ("train", "val", "test")},
                                                  "collect": to_dict(ds.config)}})
     write_json(out / "results.json", {"mse": list(res.mse.values()), "goal_runs": list(res.goal.values())})

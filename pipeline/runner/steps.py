@@ -104,9 +104,9 @@ class StepRecorder:
         self.writer.write_final(cloud=obs.points, colors=obs.colors, images=images)
 
 
-def recorded_actions(writer: TrialWriter) -> list[dict]:
-    """The actions ({'kind', 'cell' | 'grasp'}) of a trial's finished steps, in order (for resuming)."""
+def recorded_actions(root) -> list[dict]:
+    """The actions ({'kind', 'cell' | 'grasp'}) of the finished steps of the trial folder ``root``, in
+    order (for resuming, or replaying the trial in a fresh world)."""
     from pipeline.trial import TrialReader
 
-    return [{k: s.action[k] for k in ("kind", "cell", "grasp") if k in s.action}
-            for s in TrialReader(writer.root).steps()]
+    return [{k: s.action[k] for k in ("kind", "cell", "grasp") if k in s.action} for s in TrialReader(root).steps()]

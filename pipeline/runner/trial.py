@@ -158,7 +158,7 @@ def coarse_stage(cfg: TrialConfig, writer: TrialWriter, timings: Timings, cells:
     """A fresh world with the finished steps replayed, then the remaining cells of ``cells`` placed."""
     world = make_world(cfg)
     rec = StepRecorder(world, writer, cfg, timings)
-    done = recorded_actions(writer)
+    done = recorded_actions(writer.root)
     for a in done:
         rec.replay(a)
     rec.next_step = len(done)

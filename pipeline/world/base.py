@@ -115,6 +115,12 @@ def normalize_actions(actions: np.ndarray) -> np.ndarray:
     return (2.0 * (np.asarray(actions, dtype=np.float64) - lo) / (hi - lo) - 1.0).astype(np.float32)
 
 
+def normalize_positions(points: np.ndarray) -> np.ndarray:
+    """(B, 3) points in metres -> (B, 3) float32 in the normalised units of the grasp's x, y, z."""
+    lo, hi = action_bounds_arrays()
+    return (2.0 * (np.asarray(points, dtype=np.float64) - lo[:3]) / (hi[:3] - lo[:3]) - 1.0).astype(np.float32)
+
+
 def denormalize_actions(actions: np.ndarray) -> np.ndarray:
     """(B, 5) normalised grasps in [-1, 1] -> (B, 5) float64 physical units."""
     lo, hi = action_bounds_arrays()
