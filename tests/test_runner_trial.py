@@ -349,3 +349,16 @@ def test_oracle_candidates_thin_the_clay_to_the_goal():
     sp = point_spacing(clay)
     for c in cands:
         assert c.d < run_width(clay, np.array([c.x, c.y, c.z]), c.rz, sp)
+
+
+def test_an_oracle_trial_does_not_load_torch(tmp_path):
+    """The oracle needs no learned model: its trial (world limits, clamping, search) runs without torch,
+    which keeps each batch worker's start short."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from pipeline.runner import TrialConfig; from pipeline.runner.trial import run_trial; "
+            f"m = run_trial(TrialConfig(prompt='line', source='oracle', preset='ci', max_refine_steps=1), {str(tmp_path / 't')!r}); "
+            "assert m['status'] == 'done', m; assert 'torch' not in sys.modules, 'torch was imported'")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]

@@ -29,9 +29,9 @@ import numpy as np
 
 from pipeline.common.seeding import make_rng
 from pipeline.world.base import Grasp
+from pipeline.world.limits import clamp_grasp, world_limits
 
-from .grasp_data import (GOAL_SHAPES, build_shape, make_world, match_cluster, perceive_clusters,
-                         template_occupancy, world_limits)
+from .grasp_data import GOAL_SHAPES, build_shape, make_world, match_cluster, perceive_clusters, template_occupancy
 from .representation import StackPairs, frame_anchors, from_frame, make_inputs
 
 
@@ -138,14 +138,6 @@ def make_goal_cases(cfg: GoalConfig, world_factory: Callable = make_world) -> tu
         cases.append(GoalCase(shape, init, wseed, clusters, np.asarray(subgoal, np.float32), selected, record,
                               snap, per))
     return cases, world
-
-
-def clamp_grasp(grasp: Grasp, limits: dict) -> tuple[Grasp, bool]:
-    """The grasp with z raised to limits['z_min'] and d kept below limits['d_max']; and whether it changed."""
-    z = max(grasp.z, limits.get("z_min") or 0.0)
-    d = grasp.d if not limits.get("d_max") else min(grasp.d, 0.999 * limits["d_max"])
-    out = Grasp(grasp.x, grasp.y, z, grasp.rz, d)
-    return out, (z != grasp.z or d != grasp.d)
 
 
 def _distances(a: np.ndarray, b: np.ndarray, n: int) -> dict:

@@ -35,6 +35,7 @@ from pipeline.common.errors import InputError
 from pipeline.common.io import read_json, write_json
 from pipeline.common.seeding import make_rng
 from pipeline.world.base import ACTION_BOUNDS, GRID_CELLS, Grasp, normalize_actions, wrap_rz
+from pipeline.world.limits import world_limits
 
 # The unseen shapes of the synthetic-goal experiment (paper: circle, triangle, column, star, cube),
 # by their template names in pipeline.prior ('ring' is the prior's circle).
@@ -263,16 +264,6 @@ def execute_sampled_grasp(world, clusters: np.ndarray, clay: np.ndarray, cfg: Co
             continue
         return grasp, sel, refused
     return None, -1, refused
-
-
-def world_limits(world) -> dict:
-    """The world's grasp limits: {'z_min': lowest safe z, 'd_max': open width} (metres)."""
-    try:
-        from pipeline.world.gripper import min_grasp_z
-
-        return {"z_min": float(min_grasp_z(world.config)), "d_max": float(world.config.gripper.open_width)}
-    except (ImportError, AttributeError):
-        return {"z_min": 0.0, "d_max": None}
 
 
 def match_cluster(centroids: np.ndarray, point: np.ndarray) -> int:

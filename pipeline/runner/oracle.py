@@ -167,7 +167,7 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
 
 def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step=None) -> None:
     """Place the goal's cells, then refine by grasp search toward the goal (see the module docstring)."""
-    from pipeline.action_model.grasp_data import world_limits
+    from pipeline.world.limits import world_limits
 
     from .trial import Decision, coarse_stage, refine_stage
 

@@ -180,8 +180,7 @@ def refine_stage(cfg: TrialConfig, writer: TrialWriter, rec: StepRecorder,
     Each iteration leaves one 'refine' event (after its step folder is complete), which is how a
     resumed trial knows where it stopped.
     """
-    from pipeline.action_model.evaluate import clamp_grasp
-    from pipeline.action_model.grasp_data import world_limits
+    from pipeline.world.limits import clamp_grasp, world_limits
     from pipeline.geometry.distances import chamfer
 
     history = _iterations(writer)
