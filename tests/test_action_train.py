@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -89,13 +90,17 @@ def test_resume_continues_and_refuses_to_overwrite(pretrained, tmp_path):
     train_actions(cfg, tmp_path / "r", debug=True, progress=False)
     with pytest.raises(InputError, match="--resume"):
         train_actions(cfg, tmp_path / "r", debug=True, progress=False)
-    from dataclasses import replace
-
     from pipeline.action_model.train import debug_config
 
     longer = replace(debug_config(cfg), epochs=3)
     train_actions(longer, tmp_path / "r", resume=True, progress=False)
     assert [m["epoch"] for m in read_metrics(tmp_path / "r")] == [1, 2, 3]
+    # resuming under another config would mix two runs: refused, naming the field; nothing changes
+    with pytest.raises(InputError, match="augment_mirror") as e:
+        train_actions(replace(longer, epochs=4, augment_mirror=True), tmp_path / "r", resume=True, progress=False)
+    assert e.value.field == "augment_mirror"
+    assert [m["epoch"] for m in read_metrics(tmp_path / "r")] == [1, 2, 3]
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["config"]["augment_mirror"] is False
 
 
 def test_mismatched_representation_is_bad_input(pretrained, tmp_path):
@@ -159,6 +164,13 @@ def test_table1_debug_writes_every_row(tmp_path):
     (tmp_path / "work" / "dataset.json").write_text(json.dumps({"fingerprint": "0000000000000000"}))
     with pytest.raises(InputError, match="another dataset"):
         run_table1(cfg, debug=True, progress=False)
+    assert len((tmp_path / "work" / "results.jsonl").read_text().splitlines()) == n
+    # ... and to their training config: rows trained otherwise are not passed off as this run's
+    (tmp_path / "work" / "dataset.json").unlink()
+    other = replace(cfg, actions=replace(cfg.actions, augment_rotate=True))
+    with pytest.raises(InputError, match="actions.augment_rotate") as e:
+        run_table1(other, debug=True, progress=False)
+    assert e.value.field == "actions.augment_rotate" and "training.json" in str(e.value.file)
     assert len((tmp_path / "work" / "results.jsonl").read_text().splitlines()) == n
 
 

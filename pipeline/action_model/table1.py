@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.common.config import to_dict
+from pipeline.common.config import json_form, to_dict
 from pipeline.common.errors import InputError
 from pipeline.common.io import append_jsonl, read_json, read_jsonl, write_json
 from pipeline.world.base import ACTION_KEYS
@@ -149,6 +149,7 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
     command = command or sys.argv
     fingerprint = dataset_fingerprint(ds)
     _check_same_data(work, ds, fingerprint)
+    _check_same_training(work, cfg)
     write_json(work / "config.json", {"config": to_dict(cfg), "command": command, "debug": debug})
     res = _Results(work, cfg.goals.subgoal)
     log = (lambda m: print(f"[table1] {m}", file=sys.stderr, flush=True)) if progress else (lambda m: None)
@@ -227,6 +228,34 @@ def _check_same_data(work: Path, ds, fp: str) -> None:
                              value=fp)
         return
     write_json(path, {"fingerprint": fp, "tuples": len(ds)})
+
+
+TRAINING_KEYS = ("model", "knn_k", "pretrain", "actions")  # what the recorded rows were trained with
+
+
+def _check_same_training(work: Path, cfg: Table1Config) -> None:
+    """Recorded rows are reused only under the training config they were made with: work/training.json
+    holds the first run's model, VINN k, pre-training and action configs (epochs included), and a run
+    asking for others is refused (nothing is overwritten). The seeds, representations and the goal
+    experiment may change: they choose which rows exist, not how a row is made."""
+    now = {k: json_form(to_dict(getattr(cfg, k))) if k in ("pretrain", "actions") else getattr(cfg, k)
+           for k in TRAINING_KEYS}
+    path = work / "training.json"
+    if not path.exists():
+        write_json(path, now)
+        return
+    old = read_json(path)
+    for key in TRAINING_KEYS:
+        a, b = old.get(key), now[key]
+        if isinstance(b, dict):
+            diff = sorted(k for k in set(a or {}) | set(b) if (a or {}).get(k) != b.get(k))
+            if diff:
+                raise InputError(f"the work folder's rows were trained with {key}.{diff[0]}={(a or {}).get(diff[0])!r}, "
+                                 f"this run asks for {b.get(diff[0])!r}; use a new --work folder", file=str(path),
+                                 field=f"{key}.{diff[0]}", value=b.get(diff[0]))
+        elif a != b:
+            raise InputError(f"the work folder's rows were trained with {key}={a!r}, this run asks for {b!r}; "
+                             "use a new --work folder", file=str(path), field=key, value=b)
 
 
 def _mean_std(v: list[float]) -> tuple[float, float]:

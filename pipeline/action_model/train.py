@@ -12,13 +12,14 @@ from __future__ import annotations
 import math
 import os
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from pipeline.common.config import to_dict
+from pipeline.common.config import json_form, to_dict
 from pipeline.common.errors import InputError
 from pipeline.common.io import append_jsonl, read_jsonl, write_json
 from pipeline.common.seeding import make_rng
@@ -66,6 +67,10 @@ class ActionConfig:
     weight_decay: float = 1e-4
     seed: int = 0
     max_steps_per_epoch: int = 0  # 0: the whole set each epoch
+    # Symmetry augmentation (augment.py): each training item turned about the vertical axis through its
+    # state centroid (rz turned with it, kept in the data's rz range) and/or mirrored. Off: the paper's.
+    augment_rotate: bool = False
+    augment_mirror: bool = False
 
 
 def debug_config(cfg):
@@ -136,19 +141,65 @@ class _Run:
         if self.last.exists() and not resume:
             raise InputError("run folder already holds a run; pass --resume to continue it or use a new --out",
                              file=str(self.out))
+        if self.last.exists():
+            _check_resumable(self.out / "config.json", to_dict(cfg))
         self.out.mkdir(parents=True, exist_ok=True)
         write_json(self.out / "config.json", {"kind": kind, "config": to_dict(cfg)})
 
 
+RESUME_MAY_CHANGE = ("epochs",)  # a resumed run may be trained for longer; anything else is another run
+
+
+def _check_resumable(path: Path, new: dict) -> None:
+    """Refuse to resume a run folder whose recorded config differs from ``new`` in a field other than
+    RESUME_MAY_CHANGE (resuming would mix two runs' training)."""
+    from pipeline.common.io import read_json
+
+    if not path.exists():
+        return
+    old = read_json(path).get("config", {})
+    changed = sorted(k for k in set(old) | set(new)
+                     if k not in RESUME_MAY_CHANGE and json_form(old.get(k)) != json_form(new.get(k)))
+    if changed:
+        k = changed[0]
+        raise InputError(f"cannot resume: the run was made with {k}={old.get(k)!r}, this call asks for "
+                         f"{new.get(k)!r}" + (f" (and {len(changed) - 1} more field(s))" if len(changed) > 1 else "")
+                         + "; use a new --out", file=str(path), field=k, value=new.get(k))
+
+
 def fit(model, optimizer, train: tuple, val: tuple, loss_fn: Callable, *, run: _Run, epochs: int,
-        batch_size: int, seed: int, max_steps: int = 0, progress: bool = True, save_kw: dict) -> dict:
+        batch_size: int, seed: int, max_steps: int = 0, progress: bool = True, save_kw: dict,
+        transform: Callable | None = None) -> dict:
     """Generic loop over arrays ``train`` = (state, goal, target) with resume from run.last.
 
     loss_fn(model, state, goal, target) -> (loss tensor, metrics dict). Validation is the mean loss
-    over ``val`` (no grad, eval mode). Returns {"best_val", "epochs", "history"}.
+    over ``val`` (no grad, eval mode). ``transform(batch tensors, generator) -> batch tensors`` is applied
+    to every training batch (augmentation; its generator is seeded per epoch, so a resumed run draws
+    the same). Returns {"best_val", "epochs", "history"}.
     """
     import torch
 
+    with _denormals_flushed():
+        return _fit(torch, model, optimizer, train, val, loss_fn, run, epochs, batch_size, seed, max_steps, progress,
+                    save_kw, transform)
+
+
+@contextmanager
+def _denormals_flushed():
+    """Treat denormal floats as zero while training: on x86 CPUs arithmetic on them is many times slower,
+    and training drifts into them (an augmented run's epochs grew from 2.7 s to 14 s). Process-wide in
+    torch, so it is undone on the way out (torch's default is off)."""
+    import torch
+
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
+def _fit(torch, model, optimizer, train, val, loss_fn, run, epochs, batch_size, seed, max_steps, progress, save_kw,
+         transform) -> dict:
     start, best, history = 0, math.inf, []
     if run.last.exists():
         blob = read_checkpoint(run.last)
@@ -172,12 +223,15 @@ def fit(model, optimizer, train: tuple, val: tuple, loss_fn: Callable, *, run: _
             t0 = time.perf_counter()
             model.train()
             order = make_rng(seed, "shuffle", epoch).permutation(n)
+            gen = torch.Generator().manual_seed(int(make_rng(seed, "augment", epoch).integers(2**62)))
             total, count = 0.0, 0
             for s in range(steps):
                 idx = order[s * batch_size:(s + 1) * batch_size]
                 if len(idx) < 2:  # BatchNorm needs two samples
                     continue
                 batch = [torch.as_tensor(a[idx]) for a in train]
+                if transform is not None:
+                    batch = transform(batch, gen)
                 loss, _ = loss_fn(model, *batch)
                 optimizer.zero_grad()
                 loss.backward()
@@ -361,7 +415,8 @@ def train_actions(cfg: ActionConfig, out: str | Path, *, resume: bool = False, d
         groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": cfg.lr}]
     opt = torch.optim.Adam(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
     save_kw = dict(kind="actions", config=to_dict(cfg), model_name=model_name, representation=cfg.representation)
-    if cfg.mode == "frozen":  # the frozen embedding maps each input to a fixed latent: embed once, train the MLP
+    transform = _augmentation(cfg, dataset_targets(tr, cfg.representation))
+    if cfg.mode == "frozen" and transform is None:  # a frozen embedding maps each input to a fixed latent: embed once
         from .baselines import embed_batches
 
         train = (embed_batches(model, s_tr, g_tr), state_anchors(s_tr), dataset_targets(tr, cfg.representation))
@@ -373,8 +428,20 @@ def train_actions(cfg: ActionConfig, out: str | Path, *, resume: bool = False, d
         val = (s_va, g_va, dataset_targets(va, cfg.representation))
         loss_fn = _action_loss
     fit(model, opt, train, val, loss_fn, run=run, epochs=cfg.epochs, batch_size=cfg.batch_size, seed=cfg.seed,
-        max_steps=cfg.max_steps_per_epoch, progress=progress, save_kw=save_kw)
+        max_steps=cfg.max_steps_per_epoch, progress=progress, save_kw=save_kw, transform=transform)
     return run.best
+
+
+def _augmentation(cfg: ActionConfig, targets: np.ndarray) -> Callable | None:
+    """The batch transform of cfg's symmetry augmentation, or None when it is off."""
+    from .augment import Augmentation, augment_batch, rz_limit_of
+    from .representation import FRAMED
+
+    aug = Augmentation(rotate=cfg.augment_rotate, mirror=cfg.augment_mirror, rz_limit=rz_limit_of(targets))
+    if not aug.active:
+        return None
+    framed = cfg.representation in FRAMED
+    return lambda batch, gen: list(augment_batch(*batch, aug, gen, framed=framed))
 
 
 def read_metrics(run_dir: str | Path) -> list[dict]:

@@ -22,6 +22,16 @@ def to_dict(cfg: Any) -> dict:
     return dataclasses.asdict(cfg)
 
 
+def json_form(value: Any) -> Any:
+    """``value`` as it reads back from JSON: tuples become lists, inside dicts and lists too (so a config
+    and the config.json written from it compare equal)."""
+    if isinstance(value, dict):
+        return {k: json_form(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_form(v) for v in value]
+    return value
+
+
 def from_dict(cls: type[C], data: dict, *, source: str = "config") -> C:
     """Build dataclass ``cls`` from ``data``; nested dataclass fields are built recursively."""
     if not isinstance(data, dict):
