@@ -7,6 +7,9 @@
 #
 #   bash scripts/table1.sh            # the committed run: 1000 tuples, seeds 0 and 1
 #   SEEDS="0 1 2" bash scripts/table1.sh
+#   # the committed reports/table1/augmented/ (symmetry augmentation, Context and Cluster only):
+#   WORK=runs/table1-aug OUT=reports/table1/augmented EXTRA='--set actions.augment_rotate=true
+#     --set actions.augment_mirror=true --set representations=["context","cluster"]' bash scripts/table1.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source .venv/bin/activate
@@ -19,6 +22,8 @@ SEEDS=${SEEDS:-"0 1"}
 # Shorter than the config defaults (30 pre-training and 150 action epochs) so two seeds fit in about
 # an hour on 2 cores; the report's config.json records what was used.
 TRAIN=(--set pretrain.epochs=20 --set actions.epochs=60)
+read -ra EXTRA_ARGS <<< "${EXTRA:-}"  # further --set overrides, split on whitespace
+TRAIN+=("${EXTRA_ARGS[@]}")
 mkdir -p runs/logs
 
 for part in 0 1; do

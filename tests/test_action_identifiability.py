@@ -1,0 +1,56 @@
+"""The geometric reference of how well before/after clouds determine a grasp."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.action_model.identifiability import assess, rz_by_width_loss, wrapped_rz_error
+from pipeline.action_model.toy import toy_squeeze
+from pipeline.world.base import Grasp
+
+
+def _cylinder(rng, n=4000, r=0.015, h=0.02):
+    t, rr = rng.uniform(0, 2 * math.pi, n), r * np.sqrt(rng.uniform(0, 1, n))
+    return np.stack([rr * np.cos(t), rr * np.sin(t), rng.uniform(0, h, n)], 1)
+
+
+def test_width_loss_finds_the_squeeze_direction_of_a_round_lump():
+    rng = np.random.default_rng(0)
+    lump = _cylinder(rng)
+    for rz in (-1.2, 0.0, 0.7):
+        squeezed = toy_squeeze(lump, Grasp(0.0, 0.0, 0.01, rz, 0.018))
+        est = rz_by_width_loss(lump, squeezed, np.array([0.0, 0.0, 0.01]))
+        assert abs(wrapped_rz_error(est, rz)) <= math.radians(5)
+
+
+def test_wrapped_error_ignores_the_sign_of_the_closing_axis():
+    assert abs(wrapped_rz_error(math.pi / 2 - 0.01, -math.pi / 2 + 0.01)) < 0.03
+    assert abs(wrapped_rz_error(0.3, 0.1) - 0.2) < 1e-12
+
+
+class _Pairs:
+    """A duck-typed grasp set: whole clay before/after and the (T, 5) physical actions."""
+
+    def __init__(self, states, goals, actions):
+        self.states, self.goals, self.actions = states, goals, np.asarray(actions)
+
+    def full_pairs(self):
+        return zip(self.states, self.goals)
+
+
+def test_clean_squeezes_are_identified_and_noise_hides_them():
+    rng = np.random.default_rng(1)
+    states, goals, actions = [], [], []
+    for _ in range(30):
+        lump = _cylinder(rng)
+        g = Grasp(0.0, 0.0, 0.01, float(rng.uniform(-1.25, 1.25)), float(rng.uniform(0.01, 0.025)))
+        states.append(lump)
+        goals.append(toy_squeeze(lump, g))
+        actions.append(g.as_array())
+    clean = assess(_Pairs(states, goals, actions))
+    assert clean.tuples == 30 and clean.rz_error_deg_median < 5
+    assert clean.rz_mse < 0.1 * clean.rz_mse_of_mean and clean.d_mse < clean.d_mse_of_mean
+    noisy = assess(_Pairs(states, [g + rng.normal(0, 0.004, g.shape) for g in goals], actions))
+    assert noisy.rz_error_deg_median > clean.rz_error_deg_median
