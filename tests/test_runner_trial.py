@@ -308,7 +308,23 @@ def test_sigkill_mid_trial_then_resume_equals_uninterrupted(tmp_path):
     assert r.status == "running" and not r.has_final() and 3 <= len(r.steps()) < 9
     assert main(["oracle", "--resume", str(tmp_path / "cut")]) == 0
     a, b = _digest(tmp_path / "whole"), _digest(tmp_path / "cut")
-    assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k]] == []
+    assert sorted(a) == sorted(b)
+    differ = [k for k in a if a[k] != b[k]]
+    assert not [k for k in differ if not k.endswith(".png")]  # clouds, clusters, actions, plan: bit for bit
+    for k in differ:  # OpenGL renders of the same clay in two processes may differ by a pixel's last bit
+        _assert_nearly_same_image(tmp_path / "whole" / k, tmp_path / "cut" / k)
+
+
+def _assert_nearly_same_image(a: Path, b: Path) -> None:
+    """Same size, no pixel more than 2 levels apart, at most 0.05% of pixels different at all. (Seen:
+    one pixel of a 224 px view one level apart between two processes rendering the same particles,
+    with llvmpipe and Taichi on one thread and a fixed hash seed, in about half of the runs.)"""
+    from PIL import Image
+
+    x, y = (np.asarray(Image.open(p)).astype(int) for p in (a, b))
+    assert x.shape == y.shape, a.name
+    d = np.abs(x - y).max(axis=-1)
+    assert d.max() <= 2 and (d > 0).mean() <= 5e-4, (a.name, int(d.max()), int((d > 0).sum()))
 
 
 def test_oracle_run_width_measures_the_part_between_the_fingertips():
