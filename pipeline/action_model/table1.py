@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.common.config import json_form, to_dict
+from pipeline.common.config import changed_fields, dotted_get, json_form, to_dict
 from pipeline.common.errors import InputError
 from pipeline.common.io import append_jsonl, read_json, read_jsonl, write_json
 from pipeline.world.base import ACTION_KEYS
@@ -245,17 +245,12 @@ def _check_same_training(work: Path, cfg: Table1Config) -> None:
         write_json(path, now)
         return
     old = read_json(path)
-    for key in TRAINING_KEYS:
-        a, b = old.get(key), now[key]
-        if isinstance(b, dict):
-            diff = sorted(k for k in set(a or {}) | set(b) if (a or {}).get(k) != b.get(k))
-            if diff:
-                raise InputError(f"the work folder's rows were trained with {key}.{diff[0]}={(a or {}).get(diff[0])!r}, "
-                                 f"this run asks for {b.get(diff[0])!r}; use a new --work folder", file=str(path),
-                                 field=f"{key}.{diff[0]}", value=b.get(diff[0]))
-        elif a != b:
-            raise InputError(f"the work folder's rows were trained with {key}={a!r}, this run asks for {b!r}; "
-                             "use a new --work folder", file=str(path), field=key, value=b)
+    changed = changed_fields({k: old.get(k) for k in TRAINING_KEYS}, now)
+    if changed:
+        k = changed[0]
+        raise InputError(f"the work folder's rows were trained with {k}={dotted_get(old, k)!r}, this run asks for "
+                         f"{dotted_get(now, k)!r}; use a new --work folder", file=str(path), field=k,
+                         value=dotted_get(now, k))
 
 
 def _mean_std(v: list[float]) -> tuple[float, float]:

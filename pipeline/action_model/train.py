@@ -19,9 +19,9 @@ from typing import Callable
 
 import numpy as np
 
-from pipeline.common.config import json_form, to_dict
+from pipeline.common.config import changed_fields, to_dict
 from pipeline.common.errors import InputError
-from pipeline.common.io import append_jsonl, read_jsonl, write_json
+from pipeline.common.io import append_jsonl, read_json, read_jsonl, write_json
 from pipeline.common.seeding import make_rng
 
 from .checkpoint import load_checkpoint, read_checkpoint, save_checkpoint
@@ -153,35 +153,15 @@ RESUME_MAY_CHANGE = ("epochs",)  # a resumed run may be trained for longer; anyt
 def _check_resumable(path: Path, new: dict) -> None:
     """Refuse to resume a run folder whose recorded config differs from ``new`` in a field other than
     RESUME_MAY_CHANGE (resuming would mix two runs' training)."""
-    from pipeline.common.io import read_json
-
     if not path.exists():
         return
     old = read_json(path).get("config", {})
-    changed = sorted(k for k in set(old) | set(new)
-                     if k not in RESUME_MAY_CHANGE and json_form(old.get(k)) != json_form(new.get(k)))
+    changed = changed_fields(old, new, ignore=RESUME_MAY_CHANGE)
     if changed:
         k = changed[0]
         raise InputError(f"cannot resume: the run was made with {k}={old.get(k)!r}, this call asks for "
                          f"{new.get(k)!r}" + (f" (and {len(changed) - 1} more field(s))" if len(changed) > 1 else "")
                          + "; use a new --out", file=str(path), field=k, value=new.get(k))
-
-
-def fit(model, optimizer, train: tuple, val: tuple, loss_fn: Callable, *, run: _Run, epochs: int,
-        batch_size: int, seed: int, max_steps: int = 0, progress: bool = True, save_kw: dict,
-        transform: Callable | None = None) -> dict:
-    """Generic loop over arrays ``train`` = (state, goal, target) with resume from run.last.
-
-    loss_fn(model, state, goal, target) -> (loss tensor, metrics dict). Validation is the mean loss
-    over ``val`` (no grad, eval mode). ``transform(batch tensors, generator) -> batch tensors`` is applied
-    to every training batch (augmentation; its generator is seeded per epoch, so a resumed run draws
-    the same). Returns {"best_val", "epochs", "history"}.
-    """
-    import torch
-
-    with _denormals_flushed():
-        return _fit(torch, model, optimizer, train, val, loss_fn, run, epochs, batch_size, seed, max_steps, progress,
-                    save_kw, transform)
 
 
 @contextmanager
@@ -198,8 +178,19 @@ def _denormals_flushed():
         torch.set_flush_denormal(False)
 
 
-def _fit(torch, model, optimizer, train, val, loss_fn, run, epochs, batch_size, seed, max_steps, progress, save_kw,
-         transform) -> dict:
+@_denormals_flushed()
+def fit(model, optimizer, train: tuple, val: tuple, loss_fn: Callable, *, run: _Run, epochs: int,
+        batch_size: int, seed: int, max_steps: int = 0, progress: bool = True, save_kw: dict,
+        transform: Callable | None = None) -> dict:
+    """Generic loop over arrays ``train`` = (state, goal, target) with resume from run.last.
+
+    loss_fn(model, state, goal, target) -> (loss tensor, metrics dict). Validation is the mean loss
+    over ``val`` (no grad, eval mode). ``transform(batch tensors, generator) -> batch tensors`` is applied
+    to every training batch (augmentation; its generator is seeded per epoch, so a resumed run draws
+    the same). Returns {"best_val", "epochs", "history"}.
+    """
+    import torch
+
     start, best, history = 0, math.inf, []
     if run.last.exists():
         blob = read_checkpoint(run.last)
@@ -223,7 +214,8 @@ def _fit(torch, model, optimizer, train, val, loss_fn, run, epochs, batch_size, 
             t0 = time.perf_counter()
             model.train()
             order = make_rng(seed, "shuffle", epoch).permutation(n)
-            gen = torch.Generator().manual_seed(int(make_rng(seed, "augment", epoch).integers(2**62)))
+            gen = (torch.Generator().manual_seed(int(make_rng(seed, "augment", epoch).integers(2**62)))
+                   if transform is not None else None)
             total, count = 0.0, 0
             for s in range(steps):
                 idx = order[s * batch_size:(s + 1) * batch_size]
@@ -415,16 +407,17 @@ def train_actions(cfg: ActionConfig, out: str | Path, *, resume: bool = False, d
         groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": cfg.lr}]
     opt = torch.optim.Adam(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
     save_kw = dict(kind="actions", config=to_dict(cfg), model_name=model_name, representation=cfg.representation)
-    transform = _augmentation(cfg, dataset_targets(tr, cfg.representation))
+    t_tr = dataset_targets(tr, cfg.representation)
+    transform = _augmentation(cfg, t_tr)
     if cfg.mode == "frozen" and transform is None:  # a frozen embedding maps each input to a fixed latent: embed once
         from .baselines import embed_batches
 
-        train = (embed_batches(model, s_tr, g_tr), state_anchors(s_tr), dataset_targets(tr, cfg.representation))
+        train = (embed_batches(model, s_tr, g_tr), state_anchors(s_tr), t_tr)
         val = (embed_batches(model, s_va, g_va) if len(va) else np.zeros((0, model.cfg.latent_dim), np.float32),
                state_anchors(s_va), dataset_targets(va, cfg.representation))
         loss_fn = _latent_action_loss
     else:
-        train = (s_tr, g_tr, dataset_targets(tr, cfg.representation))
+        train = (s_tr, g_tr, t_tr)
         val = (s_va, g_va, dataset_targets(va, cfg.representation))
         loss_fn = _action_loss
     fit(model, opt, train, val, loss_fn, run=run, epochs=cfg.epochs, batch_size=cfg.batch_size, seed=cfg.seed,

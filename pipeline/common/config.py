@@ -32,6 +32,28 @@ def json_form(value: Any) -> Any:
     return value
 
 
+def changed_fields(old: dict, new: dict, ignore: tuple[str, ...] = ()) -> list[str]:
+    """Sorted dotted names of the fields whose JSON forms differ between two config dicts (nested dicts
+    field by field, e.g. 'actions.epochs'); top-level names in ``ignore`` are not compared."""
+    out: list[str] = []
+    for k in sorted(set(old) | set(new)):
+        if k in ignore:
+            continue
+        a, b = json_form(old.get(k)), json_form(new.get(k))
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += [f"{k}.{sub}" for sub in changed_fields(a, b)]
+        elif a != b:
+            out.append(k)
+    return out
+
+
+def dotted_get(d: dict, name: str) -> Any:
+    """The value at dotted ``name`` in nested dicts (None where a level is missing)."""
+    for part in name.split("."):
+        d = d.get(part) if isinstance(d, dict) else None
+    return d
+
+
 def from_dict(cls: type[C], data: dict, *, source: str = "config") -> C:
     """Build dataclass ``cls`` from ``data``; nested dataclass fields are built recursively."""
     if not isinstance(data, dict):
