@@ -54,3 +54,17 @@ def test_clean_squeezes_are_identified_and_noise_hides_them():
     assert clean.rz_mse < 0.1 * clean.rz_mse_of_mean and clean.d_mse < clean.d_mse_of_mean
     noisy = assess(_Pairs(states, [g + rng.normal(0, 0.004, g.shape) for g in goals], actions))
     assert noisy.rz_error_deg_median > clean.rz_error_deg_median
+
+
+def test_cli_prints_the_reference_and_refuses_bad_input(capsys):
+    import json
+    from pathlib import Path
+
+    from pipeline.cli.main import main
+
+    sample = str(Path(__file__).parent / "data" / "action_sample")
+    assert main(["train", "identifiability", "--data", sample, "--split", "test"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["split"] == "test" and out["tuples"] > 0 and 0 <= out["rz_mse"] and 0 <= out["rz_error_deg_median"] <= 90
+    assert main(["train", "identifiability", "--data", sample, "--every", "0"]) == 2
+    assert "every" in capsys.readouterr().err

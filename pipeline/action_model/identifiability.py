@@ -8,13 +8,11 @@ observations carry at all, in the units Table 1 reports (normalised MSE), beside
 predicting the mean. A learned model sees less than this reference is given (it must also find the
 grasp point), so the reference is a guide to what is reachable, not a bound.
 
-    python -m pipeline.action_model.identifiability runs/grasps-default [--split test] [--every 1]
+    sculpt train identifiability --data runs/grasps-default [--split test] [--every 1]
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 from dataclasses import asdict, dataclass
 
@@ -84,22 +82,3 @@ def assess(ds, every: int = 1, step_deg: float = 5.0) -> Identifiability:
         d_mse=float((((d_est - a[:, 4]) / d_half) ** 2).mean()),
         d_mse_of_mean=float((((a[:, 4] - a[:, 4].mean()) / d_half) ** 2).mean()),
     )
-
-
-def main(argv: list[str] | None = None) -> int:
-    from .grasp_data import load_dataset
-
-    p = argparse.ArgumentParser(prog="python -m pipeline.action_model.identifiability", description=__doc__.split("\n")[0])
-    p.add_argument("data", help="grasp dataset folder (sculpt train collect)")
-    p.add_argument("--split", choices=("train", "val", "test", "all"), default="all")
-    p.add_argument("--every", type=int, default=1, help="assess every N-th tuple (default 1: all)")
-    args = p.parse_args(argv)
-    ds = load_dataset(args.data)
-    if args.split != "all":
-        ds = ds.part(args.split)
-    print(json.dumps(asdict(assess(ds, every=max(1, args.every))), indent=1))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

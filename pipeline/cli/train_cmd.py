@@ -81,6 +81,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_common(t)
     t.set_defaults(func=_table1)
 
+    i = tsub.add_parser("identifiability", help="how well a grasp set's clouds determine the grasp, no learning "
+                                               "(a reference for Table 1; prints JSON)")
+    i.add_argument("--data", required=True, help="grasp dataset folder")
+    i.add_argument("--split", choices=("train", "val", "test", "all"), default="all")
+    i.add_argument("--every", type=int, default=1, help="assess every N-th tuple (default 1: all)")
+    i.set_defaults(func=_identifiability)
+
     m = tsub.add_parser("models", help="list the action model architectures")
     m.set_defaults(func=_models)
 
@@ -175,6 +182,25 @@ def _table1(args) -> int:
                                        "goal_experiment": False if args.no_goals else None})
     out = run_table1(cfg, debug=args.debug, progress=not args.quiet, command=["sculpt", *sys.argv[1:]])
     print(json.dumps({"report": str(out / "table1.md"), "csv": str(out / "table1.csv")}))
+    return 0
+
+
+def _identifiability(args) -> int:
+    from dataclasses import asdict
+
+    from pipeline.action_model.grasp_data import load_dataset
+    from pipeline.action_model.identifiability import assess
+    from pipeline.common.errors import InputError
+
+    if args.every < 1:
+        raise InputError("--every must be at least 1", field="every", value=args.every)
+    ds = load_dataset(args.data)
+    if args.split != "all":
+        ds = ds.part(args.split)
+    if not len(ds):
+        raise InputError(f"the dataset has no tuples in split '{args.split}'", file=args.data, field="split",
+                         value=args.split)
+    print(json.dumps({"data": args.data, "split": args.split, **asdict(assess(ds, every=args.every))}))
     return 0
 
 
