@@ -29,9 +29,9 @@ _REPO = Path(__file__).resolve().parents[1]
 def _probe(preset: str) -> dict:
     """In this (fresh) process: seconds to import, start Taichi, first kernel launch (compile or cache load)."""
     t0 = time.perf_counter()
-    from pipeline.world.sim import SimWorld
+    from pipeline.world.base import make_world
 
-    world = SimWorld(preset, seed=0)
+    world = make_world("sim", preset=preset, seed=0)
     t1 = time.perf_counter()
     world.solver.run(1)
     t2 = time.perf_counter()
@@ -56,7 +56,7 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 5) -> BenchResult:
     from rich.console import Console
 
     from pipeline.world.base import Grasp
-    from pipeline.world.sim import SimWorld
+    from pipeline.world.base import make_world
 
     preset = preset or DEFAULT_PRESET
     console = Console(stderr=True)
@@ -72,8 +72,8 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 5) -> BenchResult:
     result.add("start_warm_s", [w["process_s"] for w in warm])
 
     console.print("  building the 15-ball sculpture ...")
-    SimWorld(preset, seed=1).place_ball((2, 2, 0))  # warm-up
-    world = SimWorld(preset, seed=0)
+    make_world("sim", preset=preset, seed=1).place_ball((2, 2, 0))  # warm-up
+    world = make_world("sim", preset=preset, seed=0)
     place = []
     for cell in SCULPTURE:
         t0 = time.perf_counter()

@@ -20,6 +20,7 @@ BENCHMARKS = {
     "action": "bench.bench_action",
     "eval": "bench.bench_eval",
     "trial": "bench.bench_trial",
+    "shapes": "bench.bench_shapes",
 }
 
 
@@ -35,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--runs", type=int, default=None, help="repetitions per figure (default: the benchmark's own)")
     p.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     p.add_argument("--out", default="bench/results", help="folder for the result JSON (default bench/results)")
+    p.add_argument("--seeds", help="shapes: seeds of the trials, e.g. 0,1 or 0-2 (default 0)")
+    p.add_argument("--workers", type=int, help="shapes: trials at once, local processes (default 2)")
+    p.add_argument("--work", help="shapes: folder of the trials, reused when run again (default runs/bench-shapes/PRESET)")
     p.set_defaults(func=_run)
 
 
@@ -47,6 +51,21 @@ def _run(args: argparse.Namespace) -> int:
         if args.runs < 1:
             raise InputError("--runs must be 1 or more", value=args.runs)
         kwargs["runs"] = args.runs
+    for opt in ("seeds", "workers", "work"):
+        value = getattr(args, opt, None)
+        if value is None:
+            continue
+        if opt not in getattr(module, "OPTIONS", ()):
+            raise InputError(f"--{opt} is an option of: " + ", ".join(
+                n for n, m in BENCHMARKS.items() if opt in getattr(importlib.import_module(m), "OPTIONS", ())),
+                field=opt, value=value)
+        if opt == "seeds":
+            from pipeline.runner.batch import parse_seeds
+
+            value = parse_seeds(value)
+        elif opt == "workers" and value < 1:
+            raise InputError("--workers must be 1 or more", field="workers", value=value)
+        kwargs[opt] = value
     result = module.run(**kwargs)
     out = result.to_json()
     out["when"] = datetime.now(timezone.utc).isoformat(timespec="seconds")

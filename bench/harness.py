@@ -1,6 +1,7 @@
 """Timing helpers and the JSON line of `sculpt bench NAME --json` (DESIGN.md).
 
-Figures are named with their unit: ``_s`` seconds, ``_per_s`` rates, ``_mb`` megabytes, ``_x`` ratios.
+Figures are named with their unit: ``_s`` seconds, ``_per_s`` rates, ``_mb`` megabytes, ``_x`` ratios,
+``_n`` counts, ``_pct`` percentages, ``_mm`` millimetres.
 Each figure is summarised as {"median", "min", "max", "runs"} over repeated runs.
 """
 
@@ -51,7 +52,7 @@ class BenchResult:
     notes: dict = field(default_factory=dict)
 
     def add(self, name: str, values: list[float] | float) -> None:
-        suffixes = ("_s", "_per_s", "_mb", "_x")
+        suffixes = ("_s", "_per_s", "_mb", "_x", "_n", "_pct", "_mm")
         if not name.endswith(suffixes):
             raise ValueError(f"figure name {name!r} must end with a unit: {suffixes}")
         self.figures[name] = values

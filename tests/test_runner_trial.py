@@ -1,10 +1,10 @@
 """The trial runner at the ci preset: the trial directory, resume after a kill, failures, bad input.
 
 Small shapes ('line', 4 cells) and one or two refinement iterations keep it fast. The pipeline's
-refinement needs a grasp model and a sub-goal that asks for a change: the model is a tiny checkpoint
-trained here on the committed sample (tests/data/action_sample, debug scale, random quality), and
-the reasoner is the rule-based one with its sub-goal role scripted (a fixed 'flatten' modification),
-because at the ci preset the rule reasoner already finds 'line' close enough and says done.
+refinement needs a sub-goal that asks for a change and, for grasps, a grasp model: the model is a tiny
+checkpoint trained here on the committed sample (tests/data/action_sample, debug scale, random
+quality), and the reasoner is the rule-based one with its sub-goal role scripted (a fixed 'flatten'
+modification, which the simulator's press executes), so that every test knows what is asked.
 """
 
 from __future__ import annotations
@@ -152,15 +152,16 @@ def test_resume_after_kill_mid_refinement_equals_uninterrupted(tmp_path, monkeyp
     cfg = _pipeline_cfg(checkpoint)
     whole = run_trial(cfg, tmp_path / "whole")
     assert whole["status"] == "done"
-    grasps = [s for s in TrialReader(tmp_path / "whole").steps() if s.action["kind"] == "grasp"]
-    assert len(grasps) == 2 and grasps[0].index == 4  # 4 placements, then the refinement grasps
+    presses = [s for s in TrialReader(tmp_path / "whole").steps() if s.action["kind"] == "press"]
+    assert len(presses) == 2 and presses[0].index == 4  # 4 placements, then the refinement presses
+    assert presses[0].action["chosen_by"].startswith("press rule") and presses[0].action["world"]["contact"]
 
-    def kill_after_first_grasp(i, info):
-        if info["kind"] == "grasp":
+    def kill_after_first_press(i, info):
+        if info["kind"] == "press":
             raise Killed()
 
     with pytest.raises(Killed):
-        run_trial(cfg, tmp_path / "cut", on_step=kill_after_first_grasp)
+        run_trial(cfg, tmp_path / "cut", on_step=kill_after_first_press)
     assert TrialReader(tmp_path / "cut").status == "running"
     assert [s.index for s in TrialReader(tmp_path / "cut").steps()] == [0, 1, 2, 3, 4]
     # a step folder the kill cut short is dropped on resume
@@ -224,7 +225,7 @@ def test_diverged_simulation_fails_the_trial_with_steps_intact(tmp_path, monkeyp
     def diverge(self, action):
         raise SimulationDiverged("particle velocities exceeded the bound (scripted)")
 
-    monkeypatch.setattr(SimWorld, "grasp", diverge)
+    monkeypatch.setattr(SimWorld, "press", diverge)
     _use_backend(monkeypatch, FLATTEN)
     meta = run_trial(_pipeline_cfg(checkpoint), tmp_path / "t")
     assert meta["status"] == "failed" and meta["reason"].startswith("SimulationDiverged: particle velocities")
@@ -275,13 +276,15 @@ def test_resuming_a_finished_trial_changes_nothing(oracle_trial, capsys):
     assert {p: p.read_bytes() for p in oracle_trial.rglob("*") if p.is_file()} == files
 
 
-def test_template_distances_of_the_oracle_line(oracle_trial):
-    from bench.bench_trial import template_distances
+def test_bench_shapes_measures_the_oracle_line_on_its_particles(oracle_trial):
+    """The replayed trial is the recorded one; the oracle's one refinement action lowers the distance to
+    goal.ply; the four touching balls of a line are one piece."""
+    from bench.bench_shapes import measure_trial
 
-    d = template_distances(oracle_trial)
-    assert d["shape"] == "line" and d["source"] == "oracle" and d["grasps"] == 0
-    assert d["iou_coarse"] == d["iou_final"] == 1.0  # the four cells of the template, all placed
-    assert 1.0 < d["cd_final_mm"] < 9.0  # within a ball's radius of the template's lattice
+    m = measure_trial(oracle_trial)
+    assert m["actions_n"] == 1 and m["pieces_n"] == 1
+    assert 1.0 < m["final_mm"] < m["placed_mm"] < 9.0
+    assert m["gain_pct"] == pytest.approx(100 * (1 - m["final_mm"] / m["placed_mm"]))
 
 
 @pytest.mark.slow
@@ -346,7 +349,7 @@ def test_oracle_candidates_thin_the_clay_to_the_goal():
     """Where the goal is narrower than the clay, the best candidates close across that direction, to
     the goal's width; no candidate closes wider than the clay is."""
     from pipeline.common.seeding import make_rng
-    from pipeline.runner.oracle import candidate_grasps, point_spacing, run_width
+    from pipeline.runner.oracle import candidate_centres, candidate_grasps, point_spacing, run_width, width_height
 
     rng = np.random.default_rng(0)
     clay = rng.uniform([-0.02, -0.008, 0.0], [0.02, 0.008, 0.015], size=(3000, 3))  # 16 mm thick in y
@@ -363,8 +366,11 @@ def test_oracle_candidates_thin_the_clay_to_the_goal():
         assert abs(abs(c.rz) - np.pi / 2) < 1e-6  # across y, the direction the goal is thinner in
         assert abs(c.d - 0.0125) < 1e-6  # the goal's width there
     sp = point_spacing(clay)
-    for c in cands:
-        assert c.d < run_width(clay, np.array([c.x, c.y, c.z]), c.rz, sp)
+    centres = {(round(c[0], 6), round(c[1], 6)): c for c in candidate_centres(clay, goal, [[2, 2, 0], [1, 2, 0], [3, 2, 0]])}
+    for c in cands:  # widths are compared at width_height of the centre (this clay is 15 mm tall: at most 7.5 mm)
+        centre = centres[(round(c.x, 6), round(c.y, 6))]
+        zw = width_height(clay, centre)
+        assert zw <= 0.0075 + 1e-9 and c.d < run_width(clay, np.array([c.x, c.y, zw]), c.rz, sp)
 
 
 def test_an_oracle_trial_does_not_load_torch(tmp_path):

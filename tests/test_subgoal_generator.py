@@ -64,8 +64,28 @@ def test_rule_search_thins_a_diagonal_bar_across_its_diagonal():
 
 
 def test_rule_subgoal_is_done_when_the_clay_matches(rule):
-    res = generate_subgoal("line", clusters_of(shape_prior("line").cells()), rule)
+    """Clay that is already the smooth goal's visible surface needs no modification."""
+    from pipeline.prior.goal import goal_for
+
+    surface = np.asarray(goal_for("line", shape_prior("line").cells()).surface, np.float64)
+    rng = np.random.default_rng(0)
+    centres, labels = kmeans(surface, 10, rng)
+    clusters = np.stack([resample_to(surface[labels == o], 256, rng) for o in cluster_order(centres)])
+    res = generate_subgoal("line", clusters, rule)
     assert res.ok and res.done and res.modifications == []
+
+
+def test_rule_subgoal_flattens_placed_balls_toward_the_smooth_goal(rule):
+    """Balls at the prior's cells stand a ball high; the smooth line of their volume is lower: flatten."""
+    res = generate_subgoal("line", clusters_of(shape_prior("line").cells()), rule)
+    assert res.ok and not res.done and res.modifications[0].function == "flatten"
+
+
+def test_rule_subgoal_does_not_propose_what_is_unavailable(rule):
+    clusters = clusters_of(shape_prior("line").cells())
+    first = generate_subgoal("line", clusters, rule).modifications[0]
+    again = generate_subgoal("line", clusters, rule, unavailable=[first.to_dict()])
+    assert again.ok and first.to_dict() not in [m.to_dict() for m in again.modifications]
 
 
 def test_several_modifications_applied_in_order_and_invalid_ones_dropped():

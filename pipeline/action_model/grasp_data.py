@@ -48,6 +48,7 @@ class CollectConfig:
     """How the grasp dataset is collected (saved as collect.json next to the shards)."""
 
     preset: str = "default"  # clay world preset (ci, default, fine)
+    world: str = "sim"  # the clay world by registry name (pipeline.world.WORLDS)
     n: int = 1000  # tuples wanted (episodes = ceil(n / grasps_per_shape))
     grasps_per_shape: int = 4  # grasps executed in turn on each built shape, one tuple each
     template_fraction: float = 0.4  # share of episodes that start from a prior template
@@ -179,12 +180,11 @@ def episode_shape(cfg: CollectConfig, episode: int) -> tuple[str, np.ndarray]:
 
 # --- the world, behind small adapters --------------------------------------------------------------
 
-def make_world(preset: str, seed: int):
-    """A fresh simulator world of ``preset`` (pipeline.world.sim.SimWorld)."""
-    from pipeline.world.config import load_preset
-    from pipeline.world.sim import SimWorld
+def make_world(preset: str, seed: int, world: str = "sim"):
+    """A fresh clay world ``world`` (registry name) of ``preset``, through pipeline.world.make_world."""
+    from pipeline.world.base import make_world as make
 
-    return SimWorld(load_preset(preset), seed=seed)
+    return make(world, preset=preset, seed=seed)
 
 
 def build_shape(world, occ: np.ndarray) -> None:
@@ -275,7 +275,8 @@ def collect_episode(cfg: CollectConfig, episode: int) -> dict:
     """Build the episode's shape and execute its grasps; returns the shard's arrays (see module doc)."""
     shape_id, occ = episode_shape(cfg, episode)
     rng = make_rng(cfg.seed, "collect-grasp", episode)
-    world = make_world(cfg.preset, seed=int(make_rng(cfg.seed, "collect-world", episode).integers(2 ** 31)))
+    world = make_world(cfg.preset, seed=int(make_rng(cfg.seed, "collect-world", episode).integers(2 ** 31)),
+                       world=cfg.world)
     limits = world_limits(world)
     build_shape(world, occ)
     per = perceive_clusters(world, seed=int(rng.integers(2 ** 31)))

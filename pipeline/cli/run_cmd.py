@@ -37,8 +37,13 @@ def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool) -> None:
     add_world_options(p, default_preset="ci")
     p.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
                    help="world preset override, e.g. placement_error=0.002 or material.yield_stress=2000; repeatable")
+    p.add_argument("--world-backend", default=TrialConfig.world_backend, metavar="NAME",
+                   help="the clay world by registry name (default 'sim', the simulator; a robot registers its own)")
     p.add_argument("--prior", default="templates", help="text-to-shape prior: templates or point_e")
-    p.add_argument("--max-refine-steps", type=int, default=6, help="refinement grasps at most (default 6)")
+    p.add_argument("--goal", metavar="FILE", help="a goal cloud (.ply, .npy, or .npz with 'points'; metres, table at "
+                                                 "z = 0) for goal.ply instead of the smooth goal of the prompt")
+    p.add_argument("--max-refine-steps", type=int, default=TrialConfig.max_refine_steps,
+                   help=f"refinement actions (grasps, presses) at most (default {TrialConfig.max_refine_steps})")
     if pipeline:
         p.add_argument("--llm", default="rule", help="reasoner: rule (offline default), openai, gemini, gguf, replay")
         p.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE",
@@ -56,6 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_trial_options(o, pipeline=False)
     o.add_argument("--candidates", type=int, default=TrialConfig.oracle_candidates,
                    help=f"candidate grasps tried per refinement step (default {TrialConfig.oracle_candidates})")
+    o.add_argument("--presses", type=int, default=TrialConfig.oracle_presses,
+                   help=f"candidate presses tried per refinement step (default {TrialConfig.oracle_presses})")
     o.set_defaults(func=_run, source="oracle")
     t = sub.add_parser("trials", help="many trials: prompts x seeds x sources, on local processes or Ray")
     t.add_argument("--prompt", action="append", default=[], help="a prompt of the grid; repeatable")
@@ -68,6 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--preset", default="ci", help="world preset of every trial: ci, default or fine")
     t.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
                    help="world preset override of every trial (as for `sculpt run`); repeatable")
+    t.add_argument("--world-backend", default=TrialConfig.world_backend, metavar="NAME",
+                   help="the clay world of every trial by registry name (default 'sim')")
     t.add_argument("--executor", default="local", help="trial executor: local (processes, default) or ray")
     t.add_argument("--workers", type=int, default=None,
                    help="trials at once (local: default 1; ray: default every CPU Ray has)")
@@ -75,13 +84,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="trials a worker process runs before it is replaced (default 4; 1: a fresh process each)")
     t.add_argument("--address", help="ray: address of a running Ray cluster (default: start a local Ray)")
     t.add_argument("--prior", default="templates", help="text-to-shape prior: templates or point_e")
-    t.add_argument("--max-refine-steps", type=int, default=6, help="refinement grasps at most (default 6)")
+    t.add_argument("--max-refine-steps", type=int, default=TrialConfig.max_refine_steps,
+                   help=f"refinement actions (grasps, presses) at most (default {TrialConfig.max_refine_steps})")
     t.add_argument("--llm", default="rule", help="pipeline trials: reasoner (rule, openai, gemini, gguf, replay)")
     t.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE", help="backend option; repeatable")
     t.add_argument("--action-model", metavar="CKPT", help="pipeline trials: grasp model checkpoint "
                                                           "(default as for `sculpt run`)")
     t.add_argument("--candidates", type=int, default=TrialConfig.oracle_candidates,
                    help=f"oracle trials: candidate grasps per refinement step (default {TrialConfig.oracle_candidates})")
+    t.add_argument("--presses", type=int, default=TrialConfig.oracle_presses,
+                   help=f"oracle trials: candidate presses per refinement step (default {TrialConfig.oracle_presses})")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_trials)
     i = sub.add_parser("import", help="recorded captures of a real sculptor or robot into a trial directory")
@@ -101,12 +113,13 @@ def _config_from_args(args: argparse.Namespace):
     if not args.prompt:
         raise InputError("--prompt is required (or --resume DIR)")
     kw = dict(prompt=args.prompt, seed=args.seed, preset=args.preset, source=args.source, prior=args.prior,
-              max_refine_steps=args.max_refine_steps, world=dict(parse_override(o) for o in args.world))
+              max_refine_steps=args.max_refine_steps, world=dict(parse_override(o) for o in args.world),
+              world_backend=args.world_backend, goal_file=args.goal)
     if args.source == "pipeline":
         model = args.action_model or (default_action_model() if args.max_refine_steps > 0 else None)
         kw.update(llm=args.llm, llm_options=dict(parse_override(t) for t in args.llm_option), action_model=model)
     else:
-        kw.update(oracle_candidates=args.candidates)
+        kw.update(oracle_candidates=args.candidates, oracle_presses=args.presses)
     return TrialConfig(**kw)
 
 
@@ -151,6 +164,7 @@ def _trials(args: argparse.Namespace) -> int:
         specs = grid(args.prompt, parse_seeds(args.seeds), sources)
     workers = args.workers if args.workers is not None else (0 if args.executor == "ray" else 1)
     cfg = BatchConfig(trials=specs, preset=args.preset, world=dict(parse_override(o) for o in args.world),
+                      world_backend=args.world_backend, oracle_presses=args.presses,
                       executor=args.executor, workers=workers, trials_per_worker=args.trials_per_worker,
                       address=args.address, llm=args.llm, llm_options=dict(parse_override(o) for o in args.llm_option),
                       prior=args.prior, max_refine_steps=args.max_refine_steps,

@@ -10,11 +10,14 @@ import time
 from pipeline.cli.options import add_world_options
 from pipeline.common.errors import InputError
 
-# The demo: a plus of five balls with one stacked on its centre, then two grasps.
+# The demo: a plus of five balls with one stacked on its centre, then two grasps and a press.
 DEMO_CELLS = [(2, 2, 0), (1, 2, 0), (3, 2, 0), (2, 1, 0), (2, 3, 0), (2, 2, 1)]
 DEMO_GRASPS = [
     {"x": 0.0, "y": 0.0, "z": 0.012, "rz": 0.0, "d": 0.02},  # squeeze the plus's x arms toward the centre
     {"x": 0.0, "y": 0.012, "z": 0.01, "rz": math.pi / 4, "d": 0.008},  # a diagonal pinch of the +y arm
+]
+DEMO_PRESSES = [
+    {"x": 0.0, "y": 0.0, "z": 0.014, "rz": 0.0},  # press the stacked centre down
 ]
 VIEWS = [("top", 224), ("iso", 224), ("iso", 512)]
 
@@ -23,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("world", help="the clay world alone: a scripted demo trial, the presets")
     wsub = p.add_subparsers(dest="world_command", metavar="WORLD_COMMAND")
     wsub.required = True
-    demo = wsub.add_parser("demo", help="place six balls, do two grasps, write a complete trial directory")
+    demo = wsub.add_parser("demo", help="place six balls, do two grasps and a press, write a complete trial directory")
     demo.add_argument("--out", required=True, help="trial directory to create")
     add_world_options(demo)
     demo.add_argument("--resume", action="store_true",
@@ -93,12 +96,16 @@ def _demo(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from pipeline.trial import TrialWriter
-    from pipeline.world.base import Grasp
+    from pipeline.world.actions import execute, from_record
+    from pipeline.world.base import make_world
     from pipeline.world.config import load_preset
     from pipeline.world.mpm import SimulationDiverged
 
-    grasps = [Grasp(**g).validate() for g in DEMO_GRASPS]
-    actions = [("place", c) for c in DEMO_CELLS] + [("grasp", g) for g in grasps]
+    actions = ([{"kind": "place", "cell": list(c)} for c in DEMO_CELLS]
+               + [{"kind": "grasp", "grasp": g} for g in DEMO_GRASPS]
+               + [{"kind": "press", "press": p} for p in DEMO_PRESSES])
+    for a in actions[len(DEMO_CELLS):]:
+        from_record(a).validate()
     if args.resume:
         writer, cfg, seed, done = _reopen(args.out, len(actions))
         if done is None:
@@ -107,7 +114,8 @@ def _demo(args: argparse.Namespace) -> int:
     else:
         cfg = load_preset(args.preset)
         seed = args.seed
-        config = {"world": cfg.to_dict(), "demo": {"cells": [list(c) for c in DEMO_CELLS], "grasps": DEMO_GRASPS}}
+        config = {"world": cfg.to_dict(), "demo": {"cells": [list(c) for c in DEMO_CELLS], "grasps": DEMO_GRASPS,
+                                                   "presses": DEMO_PRESSES}}
         writer = TrialWriter.create(args.out, prompt="world demo: a plus of clay balls, two grasps", seed=seed,
                                     config=config, source="demo", shape="plus", backends={"world": "sim"})
         writer.write_plan({"prompt": "world demo", "cells": [list(c) for c in DEMO_CELLS], "iterations": [],
@@ -117,31 +125,22 @@ def _demo(args: argparse.Namespace) -> int:
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     try:
-        from pipeline.world.sim import SimWorld
-
         with Progress(TextColumn("[bold]world demo[/] {task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=console) as progress:
             task = progress.add_task("starting the simulator", total=len(actions) + 1)
             t0 = time.perf_counter()
-            world = SimWorld(cfg, seed=seed)
+            world = make_world("sim", config=cfg, seed=seed)
             timings["start_s"] = time.perf_counter() - t0
-            for step, (kind, what) in enumerate(actions):
+            for step, action in enumerate(actions):
                 if step < done:  # resuming: replay what is already recorded (deterministic), record nothing
                     progress.update(task, description=f"replaying step {step}")
-                    if kind == "place":
-                        world.place_ball(what)
-                    else:
-                        world.grasp(what)
+                    execute(world, action)
                     progress.advance(task)
                     continue
-                progress.update(task, description=f"{kind} {what if kind == 'place' else ''}".strip())
+                what = f" {tuple(action['cell'])}" if action["kind"] == "place" else ""
+                progress.update(task, description=f"{action['kind']}{what}")
                 t0 = time.perf_counter()
-                if kind == "place":
-                    world.place_ball(what)
-                    action = {"kind": "place", "cell": list(what)}
-                else:
-                    world.grasp(what)
-                    action = {"kind": "grasp", "grasp": what.to_dict()}
+                execute(world, action)
                 sim_s = time.perf_counter() - t0
                 writer.event("world_action", step=step, detail=world.last_action)
                 t0 = time.perf_counter()

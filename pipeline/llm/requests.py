@@ -89,17 +89,28 @@ def _units_text(units: str) -> str:
     return {"mm": "in millimetres", "m": "in metres", "cm": "in centimetres"}.get(units, f"in {units}")
 
 
-def subgoal_request(shape: str, clusters_llm, units: str = "mm") -> LLMRequest:
+def _unavailable_note(unavailable: list[dict]) -> str:
+    if not unavailable:
+        return ""
+    return ("These modifications were proposed for the clay as it is now, but the robot cannot make them "
+            f"(choose others, or reply done): {json.dumps(unavailable)}\n")
+
+
+def subgoal_request(shape: str, clusters_llm, units: str = "mm", unavailable: list[dict] | None = None) -> LLMRequest:
     """Modifications for the next sub-goal. clusters_llm: (10, 50, 3) float, metres, ordered bottom first.
+    unavailable: modifications ({"cluster", "function", "direction", "weight"}) already proposed for this
+    state that the robot could not make (told to the reasoner so that it proposes others).
 
     Reply {"done": bool, "modifications": [{"cluster", "function", "direction", "weight"}], "reason"}.
     """
     from pipeline.geometry.modify import describe_functions
 
     arr = _check_clusters(clusters_llm)
+    unavailable = [dict(m) for m in unavailable or []]
     prompt = render("subgoal", shape=shape, units=_units_text(units), clusters=_clusters_text(arr, units),
-                    functions=describe_functions())
-    return LLMRequest("subgoal", prompt, schemas.SUBGOAL, {"shape_prompt": shape, "clusters": arr.tolist()})
+                    functions=describe_functions(), unavailable_note=_unavailable_note(unavailable))
+    return LLMRequest("subgoal", prompt, schemas.SUBGOAL, {"shape_prompt": shape, "clusters": arr.tolist(),
+                                                           "unavailable": unavailable})
 
 
 def rating_request(shape: str, clusters_llm: np.ndarray, units: str = "mm") -> LLMRequest:

@@ -14,8 +14,10 @@ extraction, validation, caching and logging as a model's reply. The rules:
   every placed cell above it in its column is removed too (so support holds).
 - termination: done when the placed set equals the prior's occupancy, or when the last add and the
   last remove both changed nothing.
-- subgoal: align the template cloud to the clay (pipeline.prior.align), then greedily pick the
-  modifications that most reduce the chamfer distance (pipeline.subgoal.search); done when none
+- subgoal: the smooth goal of the prior's shape for the prior's cells (pipeline.prior.goal: the
+  shape with the clay's volume), its visible surface aligned to the clay (pipeline.prior.align; the
+  cameras see surfaces too), then greedily pick the modifications that most reduce the chamfer
+  distance (pipeline.subgoal.search), never one the request lists as unavailable; done when none
   improves by the margin.
 - rating: chamfer distance between the clay and the aligned template -> 1..5
   (pipeline.prior.align.rate_clay documents the scale).
@@ -44,7 +46,7 @@ class RuleReasoner(LLMBackend):
     is_llm = False
 
     def __init__(self, prior: str = "templates", seed: int = 0, layers_per_call: int = 1,
-                 max_modifications: int = 3, subgoal_margin: float = 0.02, max_retries: int = 0,
+                 max_modifications: int = 3, subgoal_margin: float = 0.005, max_retries: int = 0,
                  cache_dir: str | None = None):
         super().__init__("rule-based", max_retries=max_retries, cache_dir=cache_dir)
         self.prior_name = prior
@@ -131,17 +133,21 @@ class RuleReasoner(LLMBackend):
 
     def _subgoal(self, shape: str, payload: dict) -> dict:
         from pipeline.prior.align import align_template
+        from pipeline.prior.goal import goal_for
         from pipeline.subgoal.search import greedy_modifications
 
         clusters = self._clay(payload)
-        template, cd = align_template(self.prior(shape).cloud, clusters.reshape(-1, 3))
+        goal = goal_for(shape, self.prior(shape).cells(), prior=self.prior_name, seed=self.seed)
+        template, cd = align_template(goal.surface, clusters.reshape(-1, 3))
         res = greedy_modifications(clusters, template, max_modifications=self.max_modifications,
-                                   margin=self.subgoal_margin)
+                                   margin=self.subgoal_margin, exclude=payload.get("unavailable") or ())
         if res.done:
             return {"done": True, "modifications": [],
-                    "reason": f"rule: no modification improves the chamfer distance ({cd * 1000:.2f} mm) by the margin"}
+                    "reason": f"rule: no modification improves the chamfer distance to the shape's surface "
+                              f"({cd * 1000:.2f} mm) by the margin"}
         return {"done": False, "modifications": [m.to_dict() for m in res.modifications],
-                "reason": f"rule: chamfer to the template {res.distances[0] * 1000:.2f} -> {res.distances[-1] * 1000:.2f} mm"}
+                "reason": f"rule: chamfer to the shape's surface {res.distances[0] * 1000:.2f} -> "
+                          f"{res.distances[-1] * 1000:.2f} mm"}
 
     def _rating(self, shape: str, payload: dict) -> dict:
         from pipeline.prior.align import rate_clay

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -16,6 +17,8 @@ class PriorResult:
     cloud: (N, 3) float32, metres, world frame (table z = 0, centred on x = y = 0), fits the grid.
     occupancy: (5, 5, 5) bool indexed [i, j, k]. name: the template or model that made it.
     params: the shape parameters used. score: match confidence in [0, 1] (1 for an exact name).
+    solid: where the prior knows its shape as a solid (a template's mask), (M, 3) metres -> (M,) bool
+    inside; None for a cloud-only prior (the smooth goal then fills the cloud, pipeline.prior.goal).
     """
 
     cloud: np.ndarray
@@ -24,6 +27,7 @@ class PriorResult:
     params: dict = field(default_factory=dict)
     score: float = 1.0
     backend: str = "templates"
+    solid: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def cells(self) -> list[list[int]]:
         """Occupied cells [[i, j, k], ...] sorted bottom-up (k, then i, then j)."""

@@ -92,5 +92,7 @@ class TemplatePrior:
         mods = find_modifiers(prompt)
         params = apply_modifiers(t.defaults, mods, t.limits)
         cloud, occ = draw(t, params)
+        from .goal import template_solid
+
         return PriorResult(cloud=cloud, occupancy=occ, name=name, params={**params, "modifiers": mods},
-                           score=score, backend=self.name)
+                           score=score, backend=self.name, solid=template_solid(t.build, params))

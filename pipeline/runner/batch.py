@@ -57,6 +57,7 @@ class BatchConfig:
     trials: list = field(default_factory=list)  # TrialSpec (or dicts with prompt, seed, source)
     preset: str = "ci"  # clay-world preset of every trial
     world: dict = field(default_factory=dict)  # dotted overrides of the preset, every trial
+    world_backend: str = TrialConfig.world_backend  # the clay world by registry name, every trial
     executor: str = "local"  # trial executor: local (process pool) or ray
     workers: int = 1  # local: processes at once; ray: 0 means as many as Ray has CPUs
     # trials a worker process runs before it is replaced: later trials reuse its imports and its Taichi
@@ -67,8 +68,9 @@ class BatchConfig:
     llm_options: dict = field(default_factory=dict)  # pipeline trials: backend options
     prior: str = "templates"  # text-to-shape prior
     action_model: str | None = None  # pipeline trials: grasp model checkpoint
-    max_refine_steps: int = 6  # refinement grasps at most, every trial
+    max_refine_steps: int = TrialConfig.max_refine_steps  # refinement actions at most, every trial
     oracle_candidates: int = TrialConfig.oracle_candidates  # oracle trials: candidate grasps per refinement step
+    oracle_presses: int = TrialConfig.oracle_presses  # oracle trials: candidate presses per refinement step
 
     def __post_init__(self):
         self.trials = [t if isinstance(t, TrialSpec) else TrialSpec(**t) for t in self.trials]
@@ -76,11 +78,12 @@ class BatchConfig:
     def trial_config(self, spec: TrialSpec) -> TrialConfig:
         """The TrialConfig of one trial of the batch."""
         kw = dict(prompt=spec.prompt, seed=int(spec.seed), preset=self.preset, world=dict(self.world),
-                  source=spec.source, prior=self.prior, max_refine_steps=int(self.max_refine_steps))
+                  world_backend=self.world_backend, source=spec.source, prior=self.prior,
+                  max_refine_steps=int(self.max_refine_steps))
         if spec.source == "pipeline":
             kw.update(llm=self.llm, llm_options=dict(self.llm_options), action_model=self.action_model)
         else:
-            kw.update(oracle_candidates=int(self.oracle_candidates))
+            kw.update(oracle_candidates=int(self.oracle_candidates), oracle_presses=int(self.oracle_presses))
         return TrialConfig(**kw)
 
     def validate(self) -> "BatchConfig":

@@ -13,19 +13,22 @@ class TrialConfig:
     seed: int = 0  # fixes every random choice (world sampling, camera noise, perception, models)
     preset: str = "ci"  # clay-world preset: ci, default or fine
     world: dict = field(default_factory=dict)  # dotted overrides of the preset, e.g. {"placement_error": 0.002}
+    world_backend: str = "sim"  # the clay world by registry name (pipeline.world.WORLDS): sim, or a robot's
     source: str = "pipeline"  # 'pipeline' (the paper's method) or 'oracle' (explicit 3D goal)
     llm: str = "rule"  # LLM backend (pipeline.llm registry): rule, openai, gemini, gguf, replay
     llm_options: dict = field(default_factory=dict)  # options of the backend (base_url, model, ...)
     prior: str = "templates"  # text-to-shape prior: templates or point_e
     action_model: str | None = None  # checkpoint of the grasp model (sculpt train actions); pipeline only
-    max_refine_steps: int = 6  # refinement grasps at most (the sub-goal role may say done earlier)
+    goal_file: str | None = None  # a user's goal cloud (.ply/.npy/.npz) for goal.ply instead of the smooth goal
+    max_refine_steps: int = 12  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
     max_failed_subgoals: int = 2  # sub-goal requests that fail every retry before the trial fails
     render_cameras: tuple = ("top", "iso")  # views written at every step (224 px) and at the end
     final_px: tuple = (224, 512)  # image sizes of the final views (CLIP, raters)
     step_px: int = 224  # image size of the per-step views
-    # oracle only: candidate grasps tried per refinement step and the improvement that counts
+    # oracle only: candidate grasps and presses tried per refinement step and the improvement that counts
     oracle_candidates: int = 8
-    oracle_min_gain: float = 0.01  # relative decrease of the distance to the goal needed to act
+    oracle_presses: int = 8
+    oracle_min_gain: float = 0.002  # relative decrease of the distance to the goal needed to act
 
     def __post_init__(self):
         # stored configs come back from JSON with lists; keep one form so that configs compare equal
@@ -59,6 +62,15 @@ class TrialConfig:
         from pipeline.world.config import load_preset
 
         load_preset(self.preset, dict(self.world))  # bad override: InputError naming the field
+        from pipeline.world.base import WORLDS
+
+        if self.world_backend not in WORLDS:
+            raise InputError(f"unknown clay world. Registered: {', '.join(WORLDS.names())}", field="world_backend",
+                             value=self.world_backend)
+        if self.goal_file is not None:
+            from .goal import load_goal_file
+
+            load_goal_file(self.goal_file)  # a file that does not parse: InputError naming it
         if self.source not in ("pipeline", "oracle"):
             raise InputError("source must be 'pipeline' or 'oracle'", field="source", value=self.source)
         if int(self.max_refine_steps) < 0:

@@ -1,14 +1,17 @@
 """The oracle sculptor: the paper's human oracle, given the explicit 3D goal.
 
-It follows the same coarse-to-fine process as the pipeline, with an explicit goal (the shape
-prior's template for the prompt): it places one ball per occupied cell of the goal, bottom-up, then
-refines with grasps chosen by search in the clay world: at each step it tries candidate grasps on
-copies of the world state (snapshot / restore) and executes the one that most lowers the Chamfer
-distance of the clay to the goal, stopping when no candidate lowers it by ``oracle_min_gain``.
-Candidates compare the clay's width with the goal's along each closing direction (a sculptor thins
-what is too thick and flattens round flanks against flat faces). The search sees the simulator's
-particles (what a human sculptor knows of the real clay); the recorded steps go through the same
-cameras and perception as the pipeline's.
+It follows the same coarse-to-fine process as the pipeline, with an explicit goal: the trial's
+goal.ply (the smooth goal, pipeline.prior.goal: the prior's shape with the clay's volume, or a user's
+goal file). It places one ball per occupied cell of the prior's shape (of the goal file's cloud),
+bottom-up, then refines with grasps and presses chosen by search in the clay world: at each step it
+tries candidate actions on copies of the world state (snapshot / restore) and executes the one that
+most lowers the Chamfer distance of the clay to the goal, stopping when no candidate lowers it by
+``oracle_min_gain``. Grasp candidates compare the clay's width with the goal's along each closing
+direction (a sculptor thins what is too thick and flattens round flanks against flat faces); press
+candidates bring the clay down to the goal's top where clay stands above it (presses where the goal
+has nothing would only spread the clay further out). The search sees the simulator's particles (what
+a human sculptor knows of the real clay); the recorded steps go through the same cameras and
+perception as the pipeline's.
 """
 
 from __future__ import annotations
@@ -19,24 +22,21 @@ import numpy as np
 
 from pipeline.common.io import read_json
 from pipeline.common.seeding import make_rng
-from pipeline.trial import TrialWriter, layout
-from pipeline.world.base import ACTION_BOUNDS, Grasp, wrap_rz
+from pipeline.trial import TrialReader, TrialWriter, layout
+from pipeline.world.base import ACTION_BOUNDS, PRESS_BOUNDS, Grasp, Press, wrap_rz
 
 from .config import TrialConfig
 from .steps import Timings
 
-GOAL_POINTS = 1024  # points of the goal and of the clay compared by the search
+SEARCH_POINTS = 8192  # at most this many points of the clay and of the goal enter the search's distance
+TOPOLOGY_WEIGHT = 0.05  # each clay piece beyond the goal's pieces adds this share to the search's distance
 SHAPING_TURNS = 8  # closing directions tried at each centre: every 22.5 degrees
 FLATTEN = (0.9, 0.8)  # where the goal is as wide as the clay: fingertip distance / clay width
 MIN_BAND, MIN_GAP = 0.0025, 0.003  # metres: run_width's least band about the axis and largest gap
 GOAL_MARGIN = 0.97  # the goal is "narrower" where its width is under this share of the clay's
-
-
-def goal_cloud(cfg: TrialConfig):
-    """The explicit goal for the prompt: the shape prior's result (cloud (N, 3) metres and occupancy)."""
-    from pipeline.prior import shape_prior
-
-    return shape_prior(cfg.prompt, name=cfg.prior, seed=cfg.seed)
+PRESS_TURNS = 4  # pad rotations tried at each centre: every 45 degrees
+HEIGHT_BIN = 0.0025  # m, x-y bins of the goal's height map
+PRESS_EXCESS_MIN = 0.001  # m: a press is tried where clay stands at least this far above the goal's top
 
 
 def _subsample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -47,14 +47,37 @@ def _subsample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarr
 
 
 def goal_distance(particles: np.ndarray, goal: np.ndarray, seed: int = 0) -> float:
-    """Chamfer distance (pipeline.geometry.distances.chamfer) of the clay to the goal, both subsampled
-    to GOAL_POINTS with a fixed seed so that candidates are compared on equal terms. The clay is the
-    simulator's particles, the whole body of it, as a sculptor knows the clay in their hands; no
+    """Chamfer distance (pipeline.geometry.distances.chamfer) of the clay to the goal, each subsampled to
+    at most SEARCH_POINTS with a fixed seed so that candidates are compared on equal terms. The clay is
+    the simulator's particles, the whole body of it, as a sculptor knows the clay in their hands; no
     sensor noise decides between candidates."""
     from pipeline.geometry.distances import chamfer
 
     rng = make_rng(seed, "oracle-distance")
-    return float(chamfer(_subsample(particles, GOAL_POINTS, rng), _subsample(goal, GOAL_POINTS, rng)))
+    return float(chamfer(_subsample(particles, SEARCH_POINTS, rng), _subsample(goal, SEARCH_POINTS, rng)))
+
+
+class SearchObjective:
+    """What the oracle's search lowers: goal_distance * (1 + TOPOLOGY_WEIGHT * extra pieces), where extra
+    pieces are the clay's pieces (pipeline.geometry.pieces, fragments under a tenth of a ball ignored)
+    beyond the goal's own."""
+
+    def __init__(self, goal: np.ndarray, world_config, seed: int = 0):
+        from pipeline.geometry.pieces import count_pieces, rest_link
+
+        self.goal, self.seed = np.asarray(goal, np.float64), seed
+        self.link = rest_link(world_config.particle_volume)
+        self.min_points = max(1, round(0.1 * world_config.particles_per_ball))
+        self.goal_pieces = count_pieces(self.goal, self.link)
+
+    def pieces(self, particles: np.ndarray) -> int:
+        from pipeline.geometry.pieces import count_pieces
+
+        return count_pieces(particles, self.link, self.min_points)
+
+    def __call__(self, particles: np.ndarray) -> float:
+        extra = max(0, self.pieces(particles) - self.goal_pieces)
+        return goal_distance(particles, self.goal, self.seed) * (1.0 + TOPOLOGY_WEIGHT * extra)
 
 
 def point_spacing(points: np.ndarray) -> float:
@@ -68,10 +91,11 @@ def point_spacing(points: np.ndarray) -> float:
     return float(np.median(d[:, 1]))
 
 
-def run_width(points: np.ndarray, point: np.ndarray, rz: float, spacing: float) -> float:
-    """Width (m) of the solid ``points`` (M, 3) along the closing axis (cos rz, sin rz, 0) through ``point``:
-    the contiguous run of points near the axis that holds the point (gaps under 1.6 sampling steps,
-    and at least MIN_GAP), plus one step for the samples' own extent; 0 when no point lies near ``point``.
+def run_interval(points: np.ndarray, point: np.ndarray, rz: float, spacing: float) -> tuple[float, float] | None:
+    """The contiguous run of the solid ``points`` (M, 3) along the closing axis (cos rz, sin rz, 0) through
+    ``point``, as (start, end) in metres along the axis from ``point``: points near the axis whose gaps are
+    under 1.6 sampling steps (and at least MIN_GAP), widened by half a step at each end for the samples'
+    own extent; None when no point lies near ``point``.
 
     Unlike grasp_data.local_width, other parts of the shape further along the axis do not count: the
     far bar of an X is not between the fingertips."""
@@ -82,16 +106,34 @@ def run_width(points: np.ndarray, point: np.ndarray, rz: float, spacing: float) 
     band, gap = max(0.75 * math.sqrt(2.0) * spacing, MIN_BAND), max(1.6 * spacing, MIN_GAP)
     t = np.sort(rel[(np.abs(rel @ v) < band) & (np.abs(rel[:, 2]) < band)] @ u)
     if len(t) == 0:
-        return 0.0
+        return None
     i = int(np.argmin(np.abs(t)))
     if abs(t[i]) > gap:
-        return 0.0
+        return None
     lo = hi = i
     while lo > 0 and t[lo] - t[lo - 1] < gap:
         lo -= 1
     while hi < len(t) - 1 and t[hi + 1] - t[hi] < gap:
         hi += 1
-    return float(t[hi] - t[lo]) + spacing
+    return float(t[lo]) - spacing / 2, float(t[hi]) + spacing / 2
+
+
+def run_width(points: np.ndarray, point: np.ndarray, rz: float, spacing: float) -> float:
+    """Width (m) of ``run_interval`` (0 when there is none)."""
+    run = run_interval(points, point, rz, spacing)
+    return 0.0 if run is None else run[1] - run[0]
+
+
+def width_height(particles: np.ndarray, centre: np.ndarray) -> float:
+    """Height (m) at which to compare widths at ``centre``: its own z, but no higher than half the clay's
+    top within half a cell of it in x-y (pressed clay can lie below a grasp's lowest z, and the
+    fingertips, reaching down to the table, still close on it)."""
+    from pipeline.world.base import CELL_SIZE
+
+    pts = np.asarray(particles, np.float64)
+    near = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) < 0.5 * CELL_SIZE
+    top = float(pts[near, 2].max()) if near.any() else float(centre[2])
+    return float(min(centre[2], 0.5 * top))
 
 
 def candidate_centres(particles: np.ndarray, goal: np.ndarray, cells=None, max_excess: int = 4) -> list[np.ndarray]:
@@ -125,10 +167,13 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
 
     particles: (P, 3) clay, goal: (G, 3) solid goal cloud, metres; cells: the goal's occupied cells.
     At each centre (``candidate_centres``) and each of SHAPING_TURNS closing directions, the clay's and
-    the goal's widths along the closing axis are compared (``run_width``): where the goal is narrower
-    the fingertips close to the goal's width (the clay is squeezed to it, and flows along the other
-    axes, into the gaps between balls); where it is as wide, a gentle squeeze (FLATTEN) flattens the
-    ball's round flank against the goal's flat face. Candidates are ranked by the share of the clay's
+    the goal's runs along the closing axis are compared (``run_interval``): where the goal's run is
+    narrower and lies within the clay's, the fingertips close on the goal's run, centred on it, to its
+    width (the clay is squeezed to it, and flows along the other axes, into the gaps between balls; a
+    column's arms are pushed in to the column's width, not each arm to a chord of its edge: a centre
+    must lie inside the goal across the closing axis by a quarter of the goal's run); where it
+    is as wide, a gentle squeeze (FLATTEN) at the centre flattens the ball's round flank against the
+    goal's flat face. Candidates are ranked by the share of the clay's
     width that the goal lacks; at each centre the goal's thinnest direction comes first (a sculptor
     thins a bar across it, not along a diagonal), other directions at half weight and less, with a
     little noise to break ties.
@@ -143,64 +188,201 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
     scored: list[tuple[float, Grasp]] = []
     for c in candidate_centres(pts, goal, cells):
         x, y = float(np.clip(c[0], lo["x"], hi["x"])), float(np.clip(c[1], lo["y"], hi["y"]))
-        z = float(np.clip(c[2], z_min + 1e-4, hi["z"]))
-        c = np.array([x, y, z])  # the widths where the fingertips will close
+        zw = width_height(pts, c)
+        z = float(np.clip(zw, z_min + 1e-4, hi["z"]))
+        c = np.array([x, y, zw])  # the widths where the fingertips will close
         turns = [wrap_rz(-math.pi / 2 + k * math.pi / SHAPING_TURNS) for k in range(SHAPING_TURNS)]
-        widths = [(rz, run_width(pts, c, rz, sp_clay), run_width(goal, c, rz, sp_goal)) for rz in turns]
-        thinnest = min((gw for _, _, gw in widths if gw > 0.0), default=0.0)
-        for rz, cw, gw in widths:
-            if cw <= lo["d"] or gw == 0.0:  # no clay to grasp, or no goal here (a squeeze cannot put it back)
+        runs = [(rz, run_interval(pts, c, rz, sp_clay), run_interval(goal, c, rz, sp_goal)) for rz in turns]
+        thinnest = min((g[1] - g[0] for _, cr, g in runs if cr is not None and g is not None), default=0.0)
+        for rz, crun, grun in runs:
+            if crun is None or grun is None:  # no clay to grasp, or no goal here (a squeeze cannot put it back)
                 continue
-            if gw < GOAL_MARGIN * cw:  # squeeze to the goal's width, across its thinnest direction first
+            cw, gw = crun[1] - crun[0], grun[1] - grun[0]
+            if cw <= lo["d"]:
+                continue
+            u = np.array([math.cos(rz), math.sin(rz)])
+            if gw < GOAL_MARGIN * cw:  # squeeze to the goal's run, across its thinnest direction first
+                if grun[0] < crun[0] - sp_clay or grun[1] > crun[1] + sp_clay:
+                    continue  # the goal's run reaches past the clay's: closing on it would not meet it there
+                across = run_interval(goal, c, rz + math.pi / 2, sp_goal)
+                if across is None or across[0] > -gw / 4 or across[1] < gw / 4:
+                    continue  # the centre is at the goal's edge: its run there is a chord, not a thin part
                 primary = gw <= 1.02 * thinnest
-                options = [((1.0 - gw / cw) * (1.0 if primary else 0.5 * thinnest / gw), gw)]
+                shift = 0.5 * (grun[0] + grun[1])
+                options = [((1.0 - gw / cw) * (1.0 if primary else 0.5 * thinnest / gw), gw, shift)]
             else:
-                options = [(0.05 * (1.0 - f), f * cw) for f in FLATTEN]
-            for score, d in options:
+                options = [(0.05 * (1.0 - f), f * cw, 0.0) for f in FLATTEN]
+            for score, d, shift in options:
                 d = float(np.clip(d, lo["d"], d_max))
                 if d >= cw:
                     continue
-                scored.append((score + rng.uniform(0.0, 1e-3), Grasp(x, y, z, rz, d)))
+                gx = float(np.clip(x + shift * u[0], lo["x"], hi["x"]))
+                gy = float(np.clip(y + shift * u[1], lo["y"], hi["y"]))
+                scored.append((score + rng.uniform(0.0, 1e-3), Grasp(gx, gy, z, rz, d)))
     scored.sort(key=lambda sg: -sg[0])
     return [g for _, g in scored[:n]]
 
 
+def goal_tops(goal: np.ndarray) -> dict[tuple[int, int], float]:
+    """The goal's height map: {(bin x, bin y): highest goal z in that HEIGHT_BIN x-y bin}."""
+    g = np.asarray(goal, np.float64)
+    keys = np.floor(g[:, :2] / HEIGHT_BIN).astype(int)
+    tops: dict[tuple[int, int], float] = {}
+    for (i, j), z in zip(map(tuple, keys), g[:, 2]):
+        if z > tops.get((i, j), -1.0):
+            tops[(i, j)] = float(z)
+    return tops
+
+
+def press_to_goal(particles: np.ndarray, tops: dict, x: float, y: float, rz: float, cfg) -> tuple[Press, float] | None:
+    """The press at (x, y) with pads turned by ``rz`` that brings the clay under the pad down to the goal's
+    top (the median of the goal's height map ``tops`` over the footprint's clay bins), and its rank: the
+    clay above that height (sum of the particles' excess heights, times the share of those bins the goal
+    covers). None where no clay is under the pad, the goal has nothing under it, or nothing stands above."""
+    from pipeline.world import gripper
+
+    lo = {k: b[0] for k, b in PRESS_BOUNDS.items()}
+    hi = {k: b[1] for k, b in PRESS_BOUNDS.items()}
+    x, y = float(np.clip(x, lo["x"], hi["x"])), float(np.clip(y, lo["y"], hi["y"]))
+    probe = Press(x, y, lo["z"], wrap_rz(rz))
+    under = gripper.under_pad(probe, cfg, particles, 0.0)
+    if not under.any():
+        return None
+    bins = {tuple(b) for b in np.floor(particles[under, :2] / HEIGHT_BIN).astype(int)}
+    goal_z = [tops[b] for b in bins if b in tops]
+    if not goal_z:
+        return None
+    z = float(np.clip(np.median(goal_z), lo["z"], hi["z"]))
+    excess = np.clip(particles[under, 2] - z, 0.0, None)
+    if excess.max() < PRESS_EXCESS_MIN:
+        return None
+    return Press(x, y, z, probe.rz), float(excess.sum()) * len(goal_z) / len(bins)
+
+
+def candidate_presses(particles: np.ndarray, goal: np.ndarray, n: int, cfg, rng: np.random.Generator,
+                      cells=None) -> list[Press]:
+    """Up to ``n`` presses that bring clay standing above the goal down to the goal's top, most promising
+    first: ``press_to_goal`` at each centre (``candidate_centres``) and PRESS_TURNS pad rotations (the
+    pads' footprint is pipeline.world.gripper.under_pad's of the world config ``cfg``)."""
+    pts = np.asarray(particles, np.float64)
+    tops = goal_tops(goal)
+    scored: list[tuple[float, Press]] = []
+    for c in candidate_centres(pts, goal, cells):
+        for k in range(PRESS_TURNS):
+            found = press_to_goal(pts, tops, float(c[0]), float(c[1]), -math.pi / 2 + k * math.pi / PRESS_TURNS, cfg)
+            if found is not None:
+                scored.append((found[1] + rng.uniform(0.0, 1e-9), found[0]))
+    scored.sort(key=lambda sp: -sp[0])
+    return [p for _, p in scored[:n]]
+
+
+def follow_up_press(particles: np.ndarray, goal_tops_map: dict, grasp: Grasp, cfg) -> Press | None:
+    """The press that completes a squeeze: at the grasp's (x, y), the pads' closing axis across the grasp's
+    (along the direction the squeezed clay grew), down to the goal's top. A squeeze makes clay narrower and
+    taller; pressing it back down sends it further along the bar it is part of (thin, then flatten)."""
+    found = press_to_goal(np.asarray(particles, np.float64), goal_tops_map, grasp.x, grasp.y,
+                          grasp.rz + math.pi / 2, cfg)
+    return found[0] if found is not None else None
+
+
+def _search(world, objective: SearchObjective, candidates, follow_up=None) -> tuple[list, float, float, int]:
+    """Try each candidate (Grasp or Press) on a copy of ``world``'s state; where ``follow_up(particles,
+    action)`` gives a second action after a grasp, the pair too. Returns (best plan: the actions in order,
+    its objective, the current objective, actions simulated). Refused or diverging candidates are skipped;
+    plans are compared by the objective they reach."""
+    from pipeline.world.actions import execute, record_of
+
+    current = objective(world.particles())
+    snap = world.snapshot()
+    best, best_d, tried = [], current, 0
+    for action in candidates:
+        try:
+            execute(world, record_of(action))
+        except Exception:  # refused or diverged on this candidate: skip it
+            world.restore(snap)
+            continue
+        tried += 1
+        dist = objective(world.particles())
+        if dist < best_d:
+            best, best_d = [action], dist
+        second = follow_up(world.particles(), action) if follow_up is not None and isinstance(action, Grasp) else None
+        if second is not None:
+            try:
+                execute(world, record_of(second))
+                tried += 1
+                dist = objective(world.particles())
+                if dist < best_d:
+                    best, best_d = [action, second], dist
+            except Exception:
+                pass
+        world.restore(snap)
+    return best, best_d, current, tried
+
+
+def oracle_cells(cfg: TrialConfig, writer: TrialWriter) -> list:
+    """The oracle's plan (written once): one ball per occupied cell of the prior's shape, or of the
+    user's goal file's cloud (``cfg.goal_file``), bottom-up."""
+    path = writer.root / layout.PLAN_JSON
+    if not path.exists():
+        if cfg.goal_file:
+            from pipeline.prior.base import voxelize
+
+            from .goal import load_goal_file
+
+            occ = voxelize(load_goal_file(cfg.goal_file))
+            idx = np.argwhere(occ)
+            cells = [[int(v) for v in idx[i]] for i in np.lexsort((idx[:, 1], idx[:, 0], idx[:, 2]))]
+            plan = {"prompt": cfg.prompt, "cells": cells, "prior": None,
+                    "iterations": [{"role": "oracle", "note": f"explicit goal: the occupancy of {cfg.goal_file}"}]}
+        else:
+            from pipeline.prior import shape_prior
+
+            prior = shape_prior(cfg.prompt, name=cfg.prior, seed=cfg.seed)
+            plan = {"prompt": cfg.prompt, "cells": prior.cells(), "prior": prior.describe(),
+                    "iterations": [{"role": "oracle", "note": "explicit goal: the prior's occupancy"}]}
+        writer.write_plan(plan)
+    return read_json(path)["cells"]
+
+
 def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step=None) -> None:
-    """Place the goal's cells, then refine by grasp search toward the goal (see the module docstring)."""
+    """Place the plan's cells, then refine by grasp and press search toward goal.ply (module docstring)."""
     from pipeline.world.limits import world_limits
 
-    from .trial import Decision, coarse_stage, refine_stage
+    from .goal import trial_goal
+    from .trial import Decision, TrialFailed, coarse_stage, refine_stage
 
-    prior = goal_cloud(cfg)
-    goal = np.asarray(prior.cloud, np.float64)
-    if not (writer.root / layout.PLAN_JSON).exists():
-        writer.write_plan({"prompt": cfg.prompt, "cells": prior.cells(),
-                           "iterations": [{"role": "oracle", "note": "explicit goal: the prior's occupancy"}],
-                           "prior": prior.describe()})
-    cells = read_json(writer.root / layout.PLAN_JSON)["cells"]
+    cells = oracle_cells(cfg, writer)
+    goal = np.asarray(trial_goal(cfg, writer, cells), np.float64)
     rec = coarse_stage(cfg, writer, timings, cells, on_step)
-    limits = world_limits(rec.world)
+    world = rec.world
+    if cfg.max_refine_steps > 0 and not all(hasattr(world, m) for m in ("snapshot", "restore", "particles")):
+        raise TrialFailed(f"the oracle searches on copies of a simulated world; {type(world).__name__} has no "
+                          "snapshot/restore/particles (record a person's captures with `sculpt import` instead)")
+    limits = world_limits(world)
+    objective = SearchObjective(goal, world.config, cfg.seed) if cfg.max_refine_steps > 0 else None
+    tops = goal_tops(goal)
+    follow_up = (lambda parts, g: follow_up_press(parts, tops, g, world.config)) if world.can_press else None
+    steps = TrialReader(writer.root).steps()
+    then = steps[-1].action.get("then") if steps else None  # a planned second action still to do (resume)
+    pending: list = [Press(**then)] if then and len(steps) > len(cells) else []
 
     def decide(it: int, obs) -> Decision:
-        world = rec.world
+        if pending:  # the second action of a plan chosen at the last step (searched then, on this state)
+            return Decision("act", pending.pop(0), {"planned": "second action of the previous step's plan"})
         with timings.stage("oracle_search"):
-            current = goal_distance(world.particles(), goal, cfg.seed)
             rng = make_rng(cfg.seed, "oracle-candidates", it)
-            snap = world.snapshot()
-            best, best_d = None, current
-            for g in candidate_grasps(world.particles(), goal, cfg.oracle_candidates, limits, rng, cells=cells):
-                try:
-                    world.grasp(g)
-                except Exception:  # refused or diverged on this candidate: skip it
-                    world.restore(snap)
-                    continue
-                dist = goal_distance(world.particles(), goal, cfg.seed)
-                world.restore(snap)
-                if dist < best_d:
-                    best, best_d = g, dist
-        if best is None or (current - best_d) < cfg.oracle_min_gain * current:
-            return Decision("done", reason=f"no candidate lowers the goal distance {current:.6f} by "
-                                           f"{cfg.oracle_min_gain:.0%}")
-        return Decision("grasp", best, {"goal_distance_before": current, "goal_distance_expected": best_d})
+            parts = world.particles()
+            candidates: list = candidate_grasps(parts, goal, cfg.oracle_candidates, limits, rng, cells=cells)
+            if world.can_press:
+                candidates += candidate_presses(parts, goal, cfg.oracle_presses, world.config, rng, cells=cells)
+            plan, best_d, current, tried = _search(world, objective, candidates, follow_up)
+        if not plan or (current - best_d) < cfg.oracle_min_gain * current:
+            return Decision("done", reason=f"no candidate of {tried} lowers the search objective {current:.6f} "
+                                           f"by {cfg.oracle_min_gain:.1%}")
+        details = {"objective_before": current, "objective_expected": best_d, "actions_simulated": tried}
+        if len(plan) > 1:
+            pending.extend(plan[1:])
+            details["then"] = plan[1].to_dict()
+        return Decision("act", plan[0], details)
 
     refine_stage(cfg, writer, rec, decide, on_step)

@@ -10,9 +10,12 @@ from typing import Iterator
 import numpy as np
 
 from pipeline.trial import TrialWriter
-from pipeline.world.base import Grasp
+from pipeline.world.actions import execute, recorded
 
 from .config import TrialConfig
+
+
+STAGE_OF_KIND = {"place": "placement", "grasp": "grasps", "press": "presses"}  # timing stage per action kind
 
 
 @dataclass
@@ -58,15 +61,10 @@ class StepRecorder:
         return self.last
 
     def act(self, action: dict) -> None:
-        """Execute a 'place' ({'cell'}) or 'grasp' ({'grasp': {x, y, z, rz, d}}) action on the world."""
-        if action["kind"] == "place":
-            with self.timings.stage("placement"):
-                self.world.place_ball(action["cell"])
-        elif action["kind"] == "grasp":
-            with self.timings.stage("grasps"):
-                self.world.grasp(Grasp(**action["grasp"]))
-        else:
-            raise ValueError(f"unknown action kind {action['kind']!r}")
+        """Execute a 'place' ({'cell'}), 'grasp' ({'grasp': {x, y, z, rz, d}}) or 'press'
+        ({'press': {x, y, z, rz}}) action on the world (pipeline.world.actions)."""
+        with self.timings.stage(STAGE_OF_KIND.get(action.get("kind"), "actions")):
+            execute(self.world, action)
 
     def step(self, index: int, action: dict, **extra) -> Observation:
         """Act, observe, render and write steps/<index>/; returns the new observation."""
@@ -105,8 +103,8 @@ class StepRecorder:
 
 
 def recorded_actions(root) -> list[dict]:
-    """The actions ({'kind', 'cell' | 'grasp'}) of the finished steps of the trial folder ``root``, in
-    order (for resuming, or replaying the trial in a fresh world)."""
+    """The actions ({'kind', 'cell' | 'grasp' | 'press'}) of the finished steps of the trial folder
+    ``root``, in order (for resuming, or replaying the trial in a fresh world)."""
     from pipeline.trial import TrialReader
 
-    return [{k: s.action[k] for k in ("kind", "cell", "grasp") if k in s.action} for s in TrialReader(root).steps()]
+    return [recorded(s.action) for s in TrialReader(root).steps()]

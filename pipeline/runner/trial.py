@@ -1,9 +1,12 @@
 """One full text-to-3D trial (the paper's Methodology) written step by step into a trial directory.
 
-plan (Algorithm 1) -> place the balls -> observe -> refine: sub-goal (LLM) -> grasp (action model)
--> observe, until the sub-goal role says done or ``max_refine_steps``. ``resume=True`` re-executes
-the finished steps' recorded actions on a fresh world (the world is deterministic for its seed, and
-every random stream is consumed in the same order), then goes on exactly where the trial stopped.
+plan (Algorithm 1) -> goal.ply (for evaluation; the reasoner never sees it) -> place the balls ->
+observe -> refine: sub-goal (LLM) -> one action for it (a grasp from the action model; a press for
+'flatten' where the world can press) -> observe, until the sub-goal role says done or
+``max_refine_steps``. ``resume=True`` on a replayable world (the simulator) re-executes the finished
+steps' recorded actions on a fresh world (it is deterministic for its seed, and every random stream
+is consumed in the same order), then goes on exactly where the trial stopped; on a world that cannot
+be replayed (a robot) it goes on from the world as it stands and the last step's recorded capture.
 """
 
 from __future__ import annotations
@@ -58,11 +61,10 @@ def config_of_trial(out: str | Path) -> TrialConfig:
 
 
 def make_world(cfg: TrialConfig):
-    """The clay world of a trial (the simulator; a robot would be chosen here)."""
-    from pipeline.world.config import load_preset
-    from pipeline.world.sim import SimWorld
+    """The clay world of a trial, from the world registry by ``cfg.world_backend`` ('sim' or a robot's)."""
+    from pipeline.world.base import make_world as make
 
-    return SimWorld(load_preset(cfg.preset, dict(cfg.world)), seed=cfg.seed)
+    return make(cfg.world_backend, preset=cfg.preset, seed=cfg.seed, overrides=dict(cfg.world))
 
 
 def _iterations(writer: TrialWriter) -> list[dict]:
@@ -144,23 +146,49 @@ def get_plan(cfg: TrialConfig, writer: TrialWriter, backend, timings: Timings) -
 
 @dataclass
 class Decision:
-    """What a sculptor decides at one refinement iteration: 'grasp' (with the grasp and details to
-    record in action.json), 'done' or 'failed' (with a reason)."""
+    """What a sculptor decides at one refinement iteration: 'act' (with the action, a Grasp or a Press,
+    and details to record in action.json), 'done' or 'failed' (with a reason)."""
 
     outcome: str
-    grasp: object = None
+    action: object = None
     details: dict = field(default_factory=dict)
     reason: str | None = None
-    goal_cluster: np.ndarray | None = None  # (P, 3) the sub-goal of the grasped cluster, if there is one
+    goal_cluster: np.ndarray | None = None  # (P, 3) the sub-goal of the acted-on cluster, if there is one
+
+
+def _last_recorded_observation(writer: TrialWriter):
+    """The last finished step's capture and perception, from its files (resuming a world that cannot be
+    replayed: the robot's clay is as it stands, and this is what was last seen of it)."""
+    from pipeline.perception import Perceived
+
+    from .steps import Observation
+
+    steps = TrialReader(writer.root).steps()
+    if not steps:
+        return None
+    points, colors = steps[-1].cloud()
+    clusters = steps[-1].clusters()
+    if clusters is None:
+        raise InputError("the last step has no clusters.npz, so a world that cannot be replayed cannot resume "
+                         "from it", file=str(steps[-1].path))
+    colors = colors if colors is not None else np.zeros_like(points)
+    return Observation(points, colors, Perceived.from_npz_dict(clusters))
 
 
 def coarse_stage(cfg: TrialConfig, writer: TrialWriter, timings: Timings, cells: list, on_step=None) -> StepRecorder:
-    """A fresh world with the finished steps replayed, then the remaining cells of ``cells`` placed."""
+    """The world with the finished steps restored, then the remaining cells of ``cells`` placed.
+
+    A replayable world is fresh and the finished steps' actions are re-executed; any other world is taken
+    as it stands, with the last recorded observation as the current one."""
     world = make_world(cfg)
     rec = StepRecorder(world, writer, cfg, timings)
     done = recorded_actions(writer.root)
-    for a in done:
-        rec.replay(a)
+    if world.replayable:
+        for a in done:
+            rec.replay(a)
+    elif done:
+        rec.last = _last_recorded_observation(writer)
+        writer.event("resumed_without_replay", world=cfg.world_backend, completed_steps=len(done))
     rec.next_step = len(done)
     placed = sum(a["kind"] == "place" for a in done)
     for cell in cells[placed:]:
@@ -180,8 +208,10 @@ def refine_stage(cfg: TrialConfig, writer: TrialWriter, rec: StepRecorder,
     Each iteration leaves one 'refine' event (after its step folder is complete), which is how a
     resumed trial knows where it stopped.
     """
-    from pipeline.world.limits import clamp_grasp, world_limits
     from pipeline.geometry.distances import chamfer
+    from pipeline.world.actions import record_of
+    from pipeline.world.base import Grasp
+    from pipeline.world.limits import clamp_grasp, world_limits
 
     history = _iterations(writer)
     failures = sum(h.get("outcome") == "failed" for h in history)
@@ -196,15 +226,15 @@ def refine_stage(cfg: TrialConfig, writer: TrialWriter, rec: StepRecorder,
                     raise TrialFailed(f"the sub-goal step failed {failures} times: {d.reason}")
                 continue
             if d.outcome == "done":
-                writer.event("refine", iteration=it, outcome="done", reason=d.reason)
+                writer.event("refine", iteration=it, outcome="done", reason=d.reason, **d.details)
                 break
-            grasp = clamp_grasp(d.grasp, limits)[0]
+            action = clamp_grasp(d.action, limits)[0] if isinstance(d.action, Grasp) else d.action
+            record = record_of(action)
             try:
-                grasp.validate()
-                obs = rec.step(rec.next_step, {"kind": "grasp", "grasp": grasp.to_dict()}, phase="refinement",
-                               iteration=it, **d.details)
-            except InputError as e:  # the world refused the grasp before moving: nothing happened
-                writer.event("refine", iteration=it, outcome="refused", reason=str(e))
+                action.validate()
+                obs = rec.step(rec.next_step, record, phase="refinement", iteration=it, **d.details)
+            except InputError as e:  # the world refused the action before moving: nothing happened
+                writer.event("refine", iteration=it, outcome="refused", primitive=record["kind"], reason=str(e))
                 continue
             after = {k: d.details[k] for k in ("cluster", "cd_to_subgoal_before", "goal_distance_before",
                                                 "goal_distance_expected") if k in d.details}
@@ -213,38 +243,82 @@ def refine_stage(cfg: TrialConfig, writer: TrialWriter, rec: StepRecorder,
                 mapping = obs.perceived.from_previous  # cluster indices may permute between steps
                 now = int(mapping[c]) if mapping is not None else c
                 after["cd_to_subgoal_after"] = float(chamfer(obs.perceived.clusters[now], d.goal_cluster))
-            writer.event("refine", iteration=it, outcome="grasp", step=rec.next_step, **after)
+            writer.event("refine", iteration=it, outcome=record["kind"], step=rec.next_step, **after)
             if on_step:
-                on_step(rec.next_step, {"kind": "grasp"})
+                on_step(rec.next_step, {"kind": record["kind"]})
             rec.next_step += 1
     rec.finish()
 
 
+MAX_SUBGOAL_ASKS = 3  # sub-goal requests per iteration while the robot cannot make what is proposed
+
+
 def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step=None) -> None:
-    from pipeline.action_model.policy import GraspPredictor
     from pipeline.geometry.distances import chamfer
+    from pipeline.geometry.modify import apply_modification
     from pipeline.subgoal import generate_subgoal
+    from pipeline.subgoal.grasp_check import check_grasp
+    from pipeline.subgoal.press_rule import press_for_flatten
+    from pipeline.world.limits import clamp_grasp, world_limits
+
+    from .goal import trial_goal
 
     backend = make_backend_for(cfg, writer)
     plan = get_plan(cfg, writer, backend, timings)
+    trial_goal(cfg, writer, plan["cells"])  # for evaluation only: the reasoner never sees it
     rec = coarse_stage(cfg, writer, timings, plan["cells"], on_step)
-    predictor = GraspPredictor.from_checkpoint(cfg.action_model) if cfg.max_refine_steps > 0 else None
+    limits = world_limits(rec.world)
+    predictor = None
+
+    def grasp_model():
+        nonlocal predictor
+        if predictor is None:  # loaded on the first grasp: a trial of presses alone needs no torch
+            from pipeline.action_model.policy import GraspPredictor
+
+            predictor = GraspPredictor.from_checkpoint(cfg.action_model)
+        return predictor
+
+    def action_for(mod, clusters) -> tuple[object, dict]:
+        """The action for one modification (a press for 'flatten' where the world can press, else the
+        action model's grasp), or (None, why) when the grasp cannot make the change."""
+        goal = apply_modification(clusters, mod)
+        c = int(mod.cluster)
+        if mod.function == "flatten" and rec.world.can_press:
+            return press_for_flatten(clusters, goal, c), {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}
+        with timings.stage("action_model"):
+            grasp = clamp_grasp(grasp_model().predict_grasp(clusters, goal, c), limits)[0]
+        why = check_grasp(grasp, clusters[c], goal[c])
+        if why is not None:
+            return None, {"grasp": grasp.to_dict(), "reason": why}
+        return grasp, {"chosen_by": "action model (checked: pipeline.subgoal.grasp_check)"}
 
     def decide(it: int, obs) -> Decision:
         per = obs.perceived
-        with timings.stage("subgoals"):
-            sub = generate_subgoal(cfg.prompt, per.clusters, backend, clusters_llm=per.clusters_llm,
-                                   log=_llm_logger(writer))
-        if not sub.ok:
-            return Decision("failed", reason=sub.reply.get("reason"))
-        if sub.done or not sub.modifications:
-            return Decision("done", reason=sub.reply.get("answer_reason") or "no modification proposed")
-        cluster = int(sub.modifications[0].cluster)
-        with timings.stage("action_model"):
-            grasp = predictor.predict_grasp(per.clusters, sub.goal_clusters, cluster)
-        goal = sub.goal_clusters[cluster]
-        return Decision("grasp", grasp, {"cluster": cluster, "subgoal": sub.to_dict(),
-                                         "cd_to_subgoal_before": float(chamfer(per.clusters[cluster], goal))},
-                        goal_cluster=goal)
+        clusters = np.asarray(per.clusters)
+        unavailable: list[dict] = []
+        rejected: list[dict] = []
+        for _ in range(MAX_SUBGOAL_ASKS):
+            with timings.stage("subgoals"):
+                sub = generate_subgoal(cfg.prompt, clusters, backend, clusters_llm=per.clusters_llm,
+                                       unavailable=unavailable, log=_llm_logger(writer))
+            if not sub.ok:
+                return Decision("failed", reason=sub.reply.get("reason"))
+            if sub.done or not sub.modifications:
+                why = sub.reply.get("answer_reason") or "no modification proposed"
+                return Decision("done", reason=why, details={"rejected": rejected})
+            for mod in sub.modifications:
+                action, info = action_for(mod, clusters)
+                if action is None:
+                    unavailable.append(mod.to_dict())
+                    rejected.append({"modification": mod.to_dict(), **info})
+                    writer.event("action_rejected", iteration=it, modification=mod.to_dict(), **info)
+                    continue
+                c = int(mod.cluster)
+                goal = apply_modification(clusters, mod)[c]
+                details = {"cluster": c, "modification": mod.to_dict(), "subgoal": sub.to_dict(),
+                           "cd_to_subgoal_before": float(chamfer(clusters[c], goal)), "rejected": rejected, **info}
+                return Decision("act", action, details, goal_cluster=goal)
+        return Decision("done", reason=f"the robot cannot make any of the {len(rejected)} modifications proposed "
+                                       f"in {MAX_SUBGOAL_ASKS} requests", details={"rejected": rejected})
 
     refine_stage(cfg, writer, rec, decide, on_step)

@@ -53,18 +53,19 @@ def _short(obj: Any) -> Any:
 
 
 def generate_subgoal(prompt: str, clusters: np.ndarray, backend: LLMBackend, config: SubgoalConfig | None = None,
-                     *, clusters_llm: np.ndarray | None = None,
+                     *, clusters_llm: np.ndarray | None = None, unavailable: list[dict] | None = None,
                      log: Callable[[dict], None] | None = None) -> SubgoalResult:
     """One sub-goal for ``prompt`` from clusters (K, P, 3) float metres, ordered bottom first.
 
     clusters_llm: (K, L, 3) view for the prompt; default the first ``config.llm_points`` of each cluster.
+    unavailable: modifications the robot could not make at this state (the reasoner is told).
     """
     cfg = config or SubgoalConfig()
     arr = np.asarray(clusters, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[2] != 3 or arr.shape[0] < 1 or not np.isfinite(arr).all():
         raise InputError("clusters must be a finite (K, P, 3) array", field="clusters", value=getattr(arr, "shape", None))
     view = np.asarray(clusters_llm, dtype=np.float64) if clusters_llm is not None else arr[:, : cfg.llm_points]
-    reply = backend.ask(subgoal_request(prompt, view, units=cfg.units), log=log)
+    reply = backend.ask(subgoal_request(prompt, view, units=cfg.units, unavailable=unavailable), log=log)
     why = reply.value.get("reason") if reply.ok and isinstance(reply.value, dict) else None
     summary = {"ok": reply.ok, "attempts": reply.attempts, "reason": reply.reason,
                "answer_reason": why[:500] if isinstance(why, str) else None}

@@ -35,17 +35,27 @@ class SearchResult:
     distances: list[float]
 
 
-def candidates(n_clusters: int):
+def _key(mod: Modification) -> tuple:
+    return (int(mod.cluster), mod.function, tuple(round(float(v), 3) for v in mod.direction), round(float(mod.weight), 3))
+
+
+def candidates(n_clusters: int, exclude=()):
+    """Every cluster x function x direction x weight of CANDIDATE_DIRECTIONS and WEIGHTS, less ``exclude``
+    (modifications, or their dicts, that must not be proposed again)."""
+    skip = {_key(m if isinstance(m, Modification) else Modification.from_dict(m)) for m in exclude}
     for c in range(n_clusters):
         for fn, dirs in CANDIDATE_DIRECTIONS.items():
             for d in dirs:
                 for w in WEIGHTS:
-                    yield Modification(cluster=c, function=fn, direction=d, weight=w)
+                    mod = Modification(cluster=c, function=fn, direction=d, weight=w)
+                    if _key(mod) not in skip:
+                        yield mod
 
 
 def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modifications: int = 3,
-                         margin: float = 0.02, min_gain_m: float = 2e-4) -> SearchResult:
-    """Best modifications for clusters (K, L, 3) metres toward the aligned template (T, 3) metres."""
+                         margin: float = 0.005, min_gain_m: float = 2e-5, exclude=()) -> SearchResult:
+    """Best modifications for clusters (K, L, 3) metres toward the aligned template (T, 3) metres; none of
+    ``exclude`` is proposed."""
     cur = np.asarray(clusters, dtype=np.float64)
     tmpl = np.asarray(template, dtype=np.float64)
     d0 = chamfer(cur.reshape(-1, 3), tmpl)
@@ -53,7 +63,7 @@ def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modi
     chosen: list[Modification] = []
     for _ in range(max_modifications):
         best_mod, best_d, best_arr = None, dists[-1], None
-        for mod in candidates(len(cur)):
+        for mod in candidates(len(cur), exclude):
             arr = apply_modification(cur, mod)
             d = chamfer(arr.reshape(-1, 3), tmpl)
             if d < best_d - 1e-12:

@@ -1,6 +1,6 @@
 """Names inside a trial directory (DESIGN.md, 'The trial directory').
 
-<trial>/trial.json, events.jsonl, plan.json, steps/0007/{cloud.ply, clusters.npz, action.json,
+<trial>/trial.json, events.jsonl, plan.json, goal.ply, steps/0007/{cloud.ply, clusters.npz, action.json,
 view_<camera>_<px>.png}, final/{cloud.ply, view_<camera>_<px>.png}, scores.json.
 Images: ``view_iso_224.png`` is the isometric camera at 224 px (CLIP), ``view_iso_512.png`` for raters.
 """
@@ -12,6 +12,7 @@ import re
 TRIAL_JSON = "trial.json"
 EVENTS = "events.jsonl"
 PLAN_JSON = "plan.json"
+GOAL_PLY = "goal.ply"  # the smooth goal (pipeline.prior.goal); trial.json's "goal" names it, "goal_made" says how
 SCORES_JSON = "scores.json"
 STEPS_DIR = "steps"
 FINAL_DIR = "final"

@@ -99,6 +99,17 @@ class TrialReader:
             raise InputError("trial has no final/cloud.ply", file=str(self.root))
         return read_ply(p)
 
+    def goal_cloud(self) -> np.ndarray | None:
+        """The trial's goal cloud (N, 3) float32 metres (goal.ply, as trial.json's "goal" names it), or None."""
+        name = self.meta.get("goal")
+        if not name:
+            return None
+        path = (self.root / name).resolve()
+        if self.root.resolve() not in path.parents:
+            raise InputError("goal must name a file inside the trial", file=str(self.root / layout.TRIAL_JSON),
+                             field="goal", value=name)
+        return read_ply(path)[0]
+
     def scores(self) -> dict | None:
         p = self.root / layout.SCORES_JSON
         return read_json(p) if p.exists() else None

@@ -147,6 +147,20 @@ class TrialWriter:
         write_json(path, dict(plan))
         self.event("plan", cells=len(plan["cells"]))
 
+    # --- goal ----------------------------------------------------------------------------------
+    def write_goal(self, cloud: np.ndarray, made: Mapping[str, Any]) -> None:
+        """Write goal.ply once (the goal cloud, (N, 3) float32 metres) and record it in trial.json as
+        ``"goal": "goal.ply"`` with ``"goal_made"`` (how it was made)."""
+        if self.meta().get("goal"):
+            raise InputError("the goal is already written; a trial's goal is never rewritten",
+                             file=str(self.root / layout.GOAL_PLY))
+        path = self.root / layout.GOAL_PLY
+        tmp = path.with_name(f".{path.name}.tmp")
+        write_ply(tmp, np.asarray(cloud, dtype=np.float32))
+        tmp.replace(path)
+        self._update_meta(goal=layout.GOAL_PLY, goal_made=dict(made))
+        self.event("goal", goal=layout.GOAL_PLY, made={k: v for k, v in made.items() if k != "params"})
+
     # --- steps ---------------------------------------------------------------------------------
     def completed_steps(self) -> list[int]:
         """Indices of steps whose folder was written completely."""

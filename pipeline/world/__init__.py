@@ -9,12 +9,14 @@ from .base import (
     Capture,
     ClayWorld,
     Grasp,
+    PRESS_BOUNDS,
+    Press,
     cell_center,
     check_cell,
     make_world,
 )
 
 __all__ = [
-    "ACTION_BOUNDS", "CELL_SIZE", "GRID_CELLS", "BALL_DIAMETER", "Capture", "ClayWorld", "Grasp",
+    "ACTION_BOUNDS", "CELL_SIZE", "GRID_CELLS", "BALL_DIAMETER", "Capture", "ClayWorld", "Grasp", "Press", "PRESS_BOUNDS",
     "cell_center", "check_cell", "WORLDS", "make_world",
 ]

@@ -1,7 +1,11 @@
-"""What every clay world agrees on (DESIGN.md): units, the placement grid, the 5D grasp, a capture.
+"""What every clay world agrees on (DESIGN.md): units, the placement grid, the 5D grasp, the press,
+a capture, and the interface a simulator or a robot implements.
 
 Metres, radians, seconds. World frame: table top z = 0, +z up, workspace centred on (0, 0).
-A simulator and a real robot implement the same three calls: ``observe``, ``place_ball``, ``grasp``.
+A simulator and a real robot implement the same calls: ``observe``, ``place_ball``, ``grasp``,
+``render``, and ``press`` where the world can press (``can_press``). A world says whether a trial's
+state can be rebuilt by re-executing its recorded actions from an empty world (``replayable``: the
+deterministic simulator can, a robot cannot), which decides how a cut-short trial resumes.
 """
 
 from __future__ import annotations
@@ -27,6 +31,17 @@ ACTION_BOUNDS: dict[str, tuple[float, float]] = {
     "d": (0.005, 0.05),
 }
 ACTION_KEYS = ("x", "y", "z", "rz", "d")
+
+# Bounds of the press p = (x, y, z, rz): pad centre (x, y), height z of the pads' lower face at the bottom
+# of the stroke (at least 3 mm above the table, so the press never cuts through the clay), pad rotation rz.
+PRESS_BOUNDS: dict[str, tuple[float, float]] = {
+    "x": (-0.06, 0.06),
+    "y": (-0.06, 0.06),
+    "z": (0.003, 0.08),
+    "rz": (-math.pi / 2, math.pi / 2),
+}
+PRESS_KEYS = ("x", "y", "z", "rz")
+ACTION_KINDS = ("place", "grasp", "press")  # action.json's "kind" (DESIGN.md, Actions)
 
 
 def check_cell(cell) -> tuple[int, int, int]:
@@ -68,14 +83,7 @@ class Grasp:
 
     def validate(self) -> "Grasp":
         """Raise InputError naming the field if any value is outside ACTION_BOUNDS or not finite."""
-        for key in ACTION_KEYS:
-            v = getattr(self, key)
-            lo, hi = ACTION_BOUNDS[key]
-            if not math.isfinite(v):
-                raise InputError("grasp value is not finite", field=key, value=v)
-            upper_ok = v < hi if key == "rz" else v <= hi
-            if not (lo <= v and upper_ok):
-                raise InputError(f"grasp {key}={v:.4f} is outside [{lo:.4f}, {hi:.4f}]", field=key)
+        _check_bounds(self, ACTION_KEYS, ACTION_BOUNDS, "grasp")
         return self
 
     def as_array(self) -> np.ndarray:
@@ -100,6 +108,42 @@ class Grasp:
 
     def to_dict(self) -> dict:
         return {k: float(getattr(self, k)) for k in ACTION_KEYS}
+
+
+def _check_bounds(obj, keys: tuple[str, ...], bounds: dict[str, tuple[float, float]], what: str) -> None:
+    """InputError naming the field when a value of ``obj`` is not finite or outside ``bounds`` (rz: [lo, hi))."""
+    for key in keys:
+        v = getattr(obj, key)
+        lo, hi = bounds[key]
+        if not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise InputError(f"{what} value is not a finite number", field=key, value=v)
+        upper_ok = v < hi if key == "rz" else v <= hi
+        if not (lo <= v and upper_ok):
+            raise InputError(f"{what} {key}={v:.4f} is outside [{lo:.4f}, {hi:.4f}]", field=key)
+
+
+@dataclass(frozen=True)
+class Press:
+    """A press with the gripper's fingers closed: the pads, turned by ``rz`` about +z (the closing axis is
+    (cos rz, sin rz, 0)), descend vertically at (x, y) until their lower face is at height ``z`` (m,
+    >= 3 mm), hold, and lift. It makes clay lower and wider where a grasp makes it narrower and taller."""
+
+    x: float
+    y: float
+    z: float
+    rz: float
+
+    def validate(self) -> "Press":
+        """Raise InputError naming the field if any value is outside PRESS_BOUNDS or not finite."""
+        _check_bounds(self, PRESS_KEYS, PRESS_BOUNDS, "press")
+        return self
+
+    def as_array(self) -> np.ndarray:
+        """(4,) float64 in physical units, ordered x, y, z, rz."""
+        return np.array([self.x, self.y, self.z, self.rz], dtype=np.float64)
+
+    def to_dict(self) -> dict:
+        return {k: float(getattr(self, k)) for k in PRESS_KEYS}
 
 
 def action_bounds_arrays() -> tuple[np.ndarray, np.ndarray]:
@@ -147,7 +191,16 @@ class Capture:
 
 
 class ClayWorld(abc.ABC):
-    """The interface a clay world implements: the simulator here, a robot cell later."""
+    """The interface a clay world implements: the simulator here, a robot cell later.
+
+    Capabilities are class attributes: ``can_press`` (the world executes ``press``; sculptors use grasps
+    only where it is False) and ``replayable`` (re-executing a trial's recorded actions in a fresh world
+    rebuilds its state exactly, as a deterministic simulator does; a robot's trial resumes from the
+    world as it stands and its last recorded capture instead).
+    """
+
+    can_press: bool = False
+    replayable: bool = False
 
     @abc.abstractmethod
     def observe(self) -> Capture:
@@ -164,6 +217,20 @@ class ClayWorld(abc.ABC):
         Refuses (InputError) a grasp outside ACTION_BOUNDS or one that would hit the table, before any motion.
         """
 
+    def press(self, action: Press) -> None:
+        """Execute a press (fingers closed, pads turned by rz, down to z at (x, y), hold, lift).
+
+        Refuses (InputError) a press outside PRESS_BOUNDS before any motion. A world that cannot press
+        keeps ``can_press = False`` and this default, which refuses every press.
+        """
+        raise InputError(f"the clay world {type(self).__name__} cannot press (can_press is False); "
+                         "sculpt with grasps only", field="kind", value="press")
+
+    @abc.abstractmethod
+    def render(self, cameras=("top", "iso"), px: int = 224) -> dict:
+        """Images of the clay as the named cameras see it: {(camera, px): (px, px, 3) uint8}. A simulator
+        renders its clay; a robot returns its cameras' pictures, cropped and resized to px."""
+
 
 # --- the registry of clay worlds ------------------------------------------------------------------
 from pipeline.common.registry import Registry  # noqa: E402
@@ -172,13 +239,20 @@ WORLDS: Registry = Registry("clay world")
 
 
 @WORLDS.register("sim")
-def _make_sim(preset: str = "default", seed: int = 0, config=None) -> ClayWorld:
-    """The MLS-MPM simulator (imports Taichi on first use)."""
+def _make_sim(preset: str = "default", seed: int = 0, overrides: dict | None = None, config=None) -> ClayWorld:
+    """The MLS-MPM simulator (imports Taichi on first use): preset ``preset`` with dotted ``overrides``,
+    or a ready WorldConfig ``config``."""
+    from .config import load_preset
     from .sim import SimWorld
 
-    return SimWorld(config if config is not None else preset, seed=seed)
+    return SimWorld(config if config is not None else load_preset(preset, dict(overrides or {})), seed=seed)
 
 
-def make_world(name: str = "sim", **kwargs) -> ClayWorld:
-    """Create a clay world by registry name ('sim', or one a robot backend registered)."""
-    return WORLDS.create(name, **kwargs)
+def make_world(name: str = "sim", *, preset: str = "default", seed: int = 0, overrides: dict | None = None,
+               **options) -> ClayWorld:
+    """Create a clay world by registry name ('sim', or one a robot backend registered with
+    ``@WORLDS.register(name)``): every part that needs a world (trials, dataset collection, the world
+    demo, benchmarks) comes here. A factory takes ``preset``, ``seed``, ``overrides`` (dotted preset
+    overrides) and its own keyword options; an unknown name raises InputError listing the registered ones."""
+    factory = WORLDS.get(name)
+    return factory(preset=preset, seed=seed, overrides=overrides, **options)

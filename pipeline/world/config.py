@@ -54,6 +54,7 @@ class GripperConfig:
     settle_time: float = 0.03  # s, the clay relaxes after the plates are gone
     friction: float = 0.5  # Coulomb coefficient, fingertip on clay
     clearance: float = 0.0  # m, the plates' lower edge must be at least this high above the table
+    press_speed: float = 0.1  # m/s, the closed pads while pressing down (and lifting off)
     contact_offset_cells: float = 0.5  # grid cells the collision faces sit inside the plates' inner faces:
     # grid-based contact lets particles sink about half a cell into a boundary, this cancels it
 
@@ -107,7 +108,8 @@ class WorldConfig:
         for name, v in (("material.youngs_modulus", m.youngs_modulus), ("material.density", m.density),
                         ("material.yield_stress", m.yield_stress), ("dt", self.dt), ("domain_size", self.domain_size),
                         ("gripper.close_speed", self.gripper.close_speed),
-                        ("gripper.descend_speed", self.gripper.descend_speed)):
+                        ("gripper.descend_speed", self.gripper.descend_speed),
+                        ("gripper.press_speed", self.gripper.press_speed)):
             if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
                 raise InputError("must be a positive number", file=source, field=name, value=v)
         if not 0 <= m.poisson_ratio < 0.5:

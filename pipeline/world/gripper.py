@@ -1,9 +1,15 @@
-"""The parallel gripper: validating a 5D grasp and turning it into timed motions of two fingertip plates.
+"""The parallel gripper: validating a 5D grasp or a press and turning it into timed motions of two
+fingertip plates.
 
 A grasp (x, y, z, rz, d) puts the fingertip midpoint at (x, y, z): the plates' vertical centre is z,
 the closing axis is (cos rz, sin rz, 0), and the plates' inner faces close to a distance d. Motion:
 descend open above (x, y, z), close to d, hold, open, retreat. Free-space motion is not simulated
 (it moves no clay): the plates start just clear of the clay, and once open they are lifted away.
+
+A press (x, y, z, rz) uses the same two plates with the fingers closed: together they are one pad,
+two plate thicknesses along the closing axis (at least three grid cells) by the plate width across it.
+Motion: descend from just above the highest clay under the pad until the pad's lower face is at z,
+hold, lift by ``release_distance``; then the pad is lifted away.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import numpy as np
 from pipeline.common.errors import InputError
 
 from . import mpm as K
-from .base import Grasp
+from .base import Grasp, Press
 from .config import WorldConfig
 
 
@@ -160,3 +166,69 @@ def release_phases(grasp: Grasp, cfg: WorldConfig) -> list[Phase]:
 def settle_phase(cfg: WorldConfig, seconds: float) -> Phase:
     """No plates: the clay relaxes for ``seconds``."""
     return Phase("settle", np.zeros(K.N_PL, dtype=np.float32), max(1, round(seconds / cfg.dt)), 0.0)
+
+
+# --- the press: both plates, fingers closed, as one pad ---------------------------------------------
+
+def pad_half_extents(cfg: WorldConfig) -> tuple[float, float, float]:
+    """Collision half extents of the closed pads (along the closing axis, across, vertical), m: two plate
+    thicknesses along the closing axis, at least three grid cells (with two, a clay layer thinner than a
+    cell slips between the pad's nodes: at `ci` a 10 mm pad pressed to 7 mm left the clay at 11 mm)."""
+    g = cfg.gripper
+    return max(2.0 * g.plate_thickness, 3.0 * cfg.dx) / 2, g.plate_width / 2, g.plate_height / 2
+
+
+def validate_press(press: Press, cfg: WorldConfig) -> Press:
+    """Raise InputError (naming the field) for a press outside PRESS_BOUNDS; returns the press."""
+    if not isinstance(press, Press):
+        raise InputError("a press is a Press(x, y, z, rz)", field="press", value=press)
+    return press.validate()
+
+
+def pad_vector(press: Press, cfg: WorldConfig, face_z: float, *, vz: float = 0.0) -> np.ndarray:
+    """The kernel's (N_PL,) plate vector for the closed pads with their lower face at ``face_z`` moving up at
+    ``vz`` m/s. Both plates are the same box (a box applied twice leaves a velocity as once). Its collision
+    face sits ``contact_offset_cells`` below the pad's face, as a grasp's sits inside the fingertips."""
+    ax, _ = _axes(press.rz)
+    ha, hb, hz = pad_half_extents(cfg)
+    lower = face_z - cfg.gripper.contact_offset_cells * cfg.dx
+    centre = np.array([press.x, press.y, lower + hz])
+    out = np.zeros(K.N_PL, dtype=np.float64)
+    out[K.PL_ACTIVE] = 1.0
+    out[K.PL_COS], out[K.PL_SIN] = ax[0], ax[1]
+    out[K.PL_HA], out[K.PL_HB], out[K.PL_HZ] = ha, hb, hz
+    out[K.PL_MU] = cfg.gripper.friction
+    for c, v in ((K.PL_C0, K.PL_V0), (K.PL_C1, K.PL_V1)):
+        out[c:c + 3] = centre
+        out[v:v + 3] = (0.0, 0.0, vz)
+    return out.astype(np.float32)
+
+
+def under_pad(press: Press, cfg: WorldConfig, particles: np.ndarray, margin: float) -> np.ndarray:
+    """(P,) bool: the particles inside the pad's footprint grown by ``margin`` (any height)."""
+    ha, hb, _ = pad_half_extents(cfg)
+    ax, bx = _axes(press.rz)
+    q = np.asarray(particles, dtype=np.float64)[:, :2] - np.array([press.x, press.y])
+    return (np.abs(q @ ax[:2]) < ha + margin) & (np.abs(q @ bx[:2]) < hb + margin)
+
+
+def press_phases(press: Press, cfg: WorldConfig, particles: np.ndarray) -> list[Phase]:
+    """Descend (from just above the highest clay under the pad down to z), hold, lift; [] when no clay under
+    the pad reaches above z (the stroke would touch nothing)."""
+    g = cfg.gripper
+    if not len(particles):
+        return []
+    margin = 0.5 * cfg.dx
+    under = under_pad(press, cfg, particles, margin)
+    if not under.any():
+        return []
+    top = float(np.asarray(particles)[under, 2].max())
+    if top <= press.z:
+        return []
+    start = top + margin + g.contact_offset_cells * cfg.dx
+    n, speed = _steps(start - press.z, g.press_speed, cfg.dt)
+    descend = Phase("descend", pad_vector(press, cfg, start, vz=-speed), n, 0.0)
+    hold = Phase("hold", pad_vector(press, cfg, press.z), max(1, round(g.hold_time / cfg.dt)), 0.0)
+    n, speed = _steps(g.release_distance, g.press_speed, cfg.dt)
+    lift = Phase("lift", pad_vector(press, cfg, press.z, vz=speed), n, 0.0)
+    return [descend, hold, lift]

@@ -2,6 +2,7 @@
 
 >>> world = SimWorld("ci", seed=0)
 >>> world.place_ball((2, 2, 0)); world.grasp(Grasp(0.0, 0.0, 0.01, 0.0, 0.01))
+>>> world.press(Press(0.0, 0.0, 0.006, 0.0))
 >>> world.particles().shape   # (P, 3) float32, metres
 """
 
@@ -17,7 +18,7 @@ from pipeline.common.seeding import make_rng
 
 from . import gripper
 from .balls import BALL_RADIUS, drop_height, sample_ball
-from .base import Capture, ClayWorld, Grasp, cell_center, check_cell
+from .base import Capture, ClayWorld, Grasp, Press, cell_center, check_cell
 from .config import WorldConfig, load_preset
 from .mpm import N_PL, MPMSolver, SimulationDiverged
 
@@ -30,6 +31,9 @@ class SimWorld(ClayWorld):
     ``config`` is a WorldConfig or a preset name ('ci', 'default', 'fine'); ``seed`` fixes the particle
     sampling and the camera noise, and with it the whole run (the simulation itself is deterministic).
     """
+
+    can_press = True
+    replayable = True  # deterministic: re-executing the recorded actions rebuilds the state
 
     def __init__(self, config: WorldConfig | str = "default", seed: int = 0):
         self.config = load_preset(config) if isinstance(config, str) else config.validate()
@@ -131,6 +135,27 @@ class SimWorld(ClayWorld):
         record = {"kind": "grasp", "grasp": action.to_dict(), "phases": phases,
                   "contact": close is not None, "substeps": self.substeps_run - before,
                   "seconds": round(time.perf_counter() - t0, 4)}
+        self.history.append(record)
+        self.last_action = record
+
+    def press(self, action: Press) -> None:
+        """Execute a press: the closed pads descend at (x, y) turned by rz until their lower face is at z,
+        hold, lift, and the clay settles. Refused with InputError, before any simulation step, when outside
+        PRESS_BOUNDS. No clay under the pad above z: nothing is simulated (contact False)."""
+        cfg = self.config
+        action = gripper.validate_press(action, cfg)
+        t0 = time.perf_counter()
+        before = self.substeps_run
+        phases = gripper.press_phases(action, cfg, self.particles())
+        for phase in phases:
+            self._run(phase)
+        names = [phase.name for phase in phases]
+        if phases:
+            self._run(gripper.settle_phase(cfg, cfg.gripper.settle_time))
+            names.append("settle")
+        self.solver.set_plates(np.zeros(N_PL, dtype=np.float32))
+        record = {"kind": "press", "press": action.to_dict(), "phases": names, "contact": bool(phases),
+                  "substeps": self.substeps_run - before, "seconds": round(time.perf_counter() - t0, 4)}
         self.history.append(record)
         self.last_action = record
 

@@ -1,0 +1,140 @@
+"""`sculpt bench shapes [--preset P] [--seeds 0,1] [--json]`: does refinement refine the paper's eight shapes?
+
+For each of X, line, flower, column, pyramid, airplane, chair and pottery, and each sculptor (the
+pipeline: rule-based reasoner, packaged grasp model, press rule; the oracle: search toward the
+goal), one trial per seed is run (`sculpt trials`, local processes, resumable in ``--work``). Each
+finished trial is then replayed in a fresh world from its recorded actions (the simulator is
+deterministic for its seed, so this is the trial's clay) and measured on the simulator's particles:
+
+- ``<shape>_<source>_placed_mm``: Chamfer distance (pipeline.geometry.distances.chamfer, metres ->
+  mm) of the particles after the last ball is placed to the trial's goal.ply (the smooth goal);
+- ``<shape>_<source>_final_mm``: the same at the end; ``<shape>_<source>_gain_pct``: 100 (1 - final /
+  placed); ``<shape>_<source>_pieces_n``: connected clay pieces at the end
+  (pipeline.geometry.pieces, link two rest particle spacings, pieces of at least a tenth of a ball);
+- ``<shape>_<source>_actions_n``: refinement actions executed; ``<source>_trial_s``: trial wall times.
+
+Summaries (counts end in _n, percentages in _pct): ``<source>_improved_n`` shapes whose end distance
+is at least 5% below the after-placement distance (per seed, then the mean over seeds);
+``<source>_gain_median_pct`` the median over shapes of the seed-mean gain; ``x_pieces_<source>_n``
+the X's pieces (mean over seeds); ``pipeline_to_oracle_final_pct`` the pipeline's end distance over
+the oracle's on the median shape (100 = equal; the median shape is the median of the per-shape
+ratios of the seed-mean end distances).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+
+from bench.harness import BenchResult
+
+DEFAULT_PRESET = "ci"
+OPTIONS = ("seeds", "workers", "work")  # the bench CLI's options this benchmark takes
+SHAPES = ("X", "line", "flower", "column", "pyramid", "airplane", "chair", "pottery")
+SOURCES = ("pipeline", "oracle")
+IMPROVED = 0.05  # a shape counts as improved when its end distance is this share below the placed one
+MIN_PIECE_BALLS = 0.1  # a piece holds at least this share of one ball's particles
+
+
+def measure_trial(trial: str | Path) -> dict:
+    """Replay a finished trial in a fresh world and measure it on the particles: {"placed_mm", "final_mm",
+    "gain_pct", "pieces_n", "actions_n", "trial_s"} (module docstring)."""
+    import numpy as np
+
+    from pipeline.geometry.distances import chamfer
+    from pipeline.geometry.pieces import count_pieces, rest_link
+    from pipeline.runner.steps import recorded_actions
+    from pipeline.runner.trial import config_of_trial, make_world
+    from pipeline.trial import TrialReader
+    from pipeline.world.actions import execute
+
+    reader = TrialReader(trial)
+    goal = reader.goal_cloud()
+    if goal is None:
+        raise ValueError(f"{trial}: the trial has no goal.ply to measure against")
+    goal = np.asarray(goal, np.float64)
+    cfg = config_of_trial(trial)
+    world = make_world(cfg)
+    actions = recorded_actions(trial)
+    n_place = sum(a["kind"] == "place" for a in actions)
+    placed = None
+    for i, a in enumerate(actions):
+        execute(world, a)
+        if i == n_place - 1:
+            placed = chamfer(np.asarray(world.particles(), np.float64), goal)
+    parts = np.asarray(world.particles(), np.float64)
+    final = chamfer(parts, goal)
+    vol = world.config.particle_volume
+    pieces = count_pieces(parts, rest_link(vol), min_points=max(1, round(MIN_PIECE_BALLS * world.config.particles_per_ball)))
+    return {"placed_mm": placed * 1000, "final_mm": final * 1000, "gain_pct": 100.0 * (1.0 - final / placed),
+            "pieces_n": pieces, "actions_n": len(actions) - n_place,
+            "trial_s": float(sum((reader.meta.get("timings") or {}).values()))}
+
+
+def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
+    """The summary figures of per-trial rows ({"shape", "source", "seed", and measure_trial's keys})."""
+    out: dict[str, float] = {}
+    by = {(r["shape"], r["source"]): [] for r in rows}
+    for r in rows:
+        by[(r["shape"], r["source"])].append(r)
+    mean = lambda xs: float(sum(xs) / len(xs))  # noqa: E731
+    for source in SOURCES:
+        improved = [sum(1 for r in rows if r["source"] == source and r["seed"] == s
+                        and r["final_mm"] <= (1 - IMPROVED) * r["placed_mm"]) for s in seeds]
+        if any(r["source"] == source for r in rows):
+            out[f"{source}_improved_n"] = mean(improved)
+            gains = [mean([r["gain_pct"] for r in rs]) for (sh, src), rs in by.items() if src == source]
+            out[f"{source}_gain_median_pct"] = float(statistics.median(gains))
+            x = by.get(("X", source))
+            if x:
+                out[f"x_pieces_{source}_n"] = mean([r["pieces_n"] for r in x])
+    ratios = [mean([r["final_mm"] for r in by[(sh, "pipeline")]]) / mean([r["final_mm"] for r in by[(sh, "oracle")]])
+              for sh in SHAPES if (sh, "pipeline") in by and (sh, "oracle") in by]
+    if ratios:
+        out["pipeline_to_oracle_final_pct"] = 100.0 * float(statistics.median(ratios))
+    return out
+
+
+def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | None = None,
+        work: str | Path | None = None, workers: int = 2, shapes: tuple[str, ...] = SHAPES) -> BenchResult:
+    """The eight shapes x both sculptors x ``seeds`` at ``preset`` (``runs`` is unused: the seeds repeat)."""
+    from rich.console import Console
+
+    from pipeline.cli.run_cmd import default_action_model
+    from pipeline.runner.batch import BatchConfig, grid, run_batch
+
+    preset = preset or DEFAULT_PRESET
+    seeds = list(seeds if seeds is not None else [0])
+    work = Path(work or f"runs/bench-shapes/{preset}")
+    console = Console(stderr=True)
+    res = BenchResult("shapes", preset)
+    cfg = BatchConfig(trials=grid(list(shapes), seeds, list(SOURCES)), preset=preset,
+                      workers=max(1, int(workers)), action_model=default_action_model())
+    t0 = time.perf_counter()
+    batch = run_batch(cfg, work, progress=True, command=["sculpt", "bench", "shapes", "--preset", preset])
+    res.notes["batch_s"] = round(time.perf_counter() - t0, 1)
+    failed = [r for r in batch if r["status"] != "done"]
+    if failed:
+        raise RuntimeError(f"{len(failed)} bench trials did not finish: {failed[:2]}")
+    rows = []
+    spec_of = {s.name: s for s in cfg.trials}
+    with console.status("replaying the trials to measure them on the particles") as status:
+        for r in batch:
+            spec = spec_of[r["trial"]]
+            status.update(f"measuring {r['trial']}")
+            rows.append({"shape": spec.prompt, "source": spec.source, "seed": spec.seed,
+                         **measure_trial(work / r["trial"])})
+    for r in rows:
+        key = f"{r['shape'].lower()}_{r['source']}"
+        for fig in ("placed_mm", "final_mm", "gain_pct", "pieces_n", "actions_n"):
+            res.figures.setdefault(f"{key}_{fig}", []).append(float(r[fig]))
+    for source in SOURCES:
+        times = [r["trial_s"] for r in rows if r["source"] == source]
+        if times:
+            res.add(f"{source}_trial_s", times)
+    for name, value in summarize_rows(rows, seeds).items():
+        res.add(name, value)
+    res.notes.update({"seeds": seeds, "work": str(work), "improved_threshold_pct": 100 * IMPROVED,
+                      "action_model": cfg.action_model, "rows": rows})
+    return res

@@ -1,0 +1,63 @@
+"""Does a predicted grasp act on its sub-goal? A check before a learned grasp is executed.
+
+A grasp from the action model is executed only when it could make the change the sub-goal asks of
+its cluster (state S, sub-goal G, both (P, 3) metres):
+- reach: the fingertip midpoint lies over the cluster, within its horizontal radius (the largest x-y
+  distance of its points from its centroid) plus REACH_MARGIN;
+- contact: the cluster is wider along the closing axis than the fingertip distance d, so the
+  fingertips close on it;
+- direction: a squeeze narrows clay along its closing axis, so the closing axis must lie within
+  MAX_ANGLE of the horizontal direction the sub-goal narrows the cluster most: the eigenvector of the
+  smallest eigenvalue of cov_xy(G) - cov_xy(S) (thin across a direction, shorten along it and
+  lengthen along it all have one). Where the sub-goal changes the horizontal spread in every direction
+  alike (flatten; eigenvalues within ISOTROPIC of each other), the direction is not checked.
+The check is the pipeline's (documented in the README); a rejected grasp is logged with its reason.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.world.base import Grasp
+
+REACH_MARGIN = 0.002  # m
+MAX_ANGLE = math.radians(30.0)
+ISOTROPIC = 0.25  # eigenvalue gap under this share of the largest |eigenvalue|: no preferred direction
+
+
+def narrowing_direction(state: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
+    """The unit x-y direction along which ``goal`` (P, 3) is narrower than ``state`` (P, 3) the most, or
+    None where the change of horizontal spread has no preferred direction."""
+    s = np.asarray(state, np.float64)[:, :2]
+    g = np.asarray(goal, np.float64)[:, :2]
+    delta = np.cov(g.T) - np.cov(s.T)
+    w, v = np.linalg.eigh(delta)
+    scale = float(np.abs(w).max())
+    if scale < 1e-12 or (w[1] - w[0]) < ISOTROPIC * scale:
+        return None
+    return v[:, 0]
+
+
+def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray) -> str | None:
+    """None when ``grasp`` can make the change from cluster ``state`` to ``goal`` (module docstring), else
+    the reason it cannot, in one line."""
+    s = np.asarray(state, np.float64)
+    centre = s[:, :2].mean(0)
+    radius = float(np.hypot(*(s[:, :2] - centre).T).max())
+    off = float(np.hypot(grasp.x - centre[0], grasp.y - centre[1]))
+    if off > radius + REACH_MARGIN:
+        return (f"the grasp point is {off * 1000:.1f} mm from the cluster's centre, outside its reach "
+                f"({(radius + REACH_MARGIN) * 1000:.1f} mm)")
+    axis = np.array([math.cos(grasp.rz), math.sin(grasp.rz)])
+    extent = float(np.ptp(s[:, :2] @ axis))
+    if grasp.d >= extent:
+        return f"the fingertips close to {grasp.d * 1000:.1f} mm, wider than the cluster ({extent * 1000:.1f} mm)"
+    want = narrowing_direction(s, goal)
+    if want is not None:
+        angle = math.acos(min(1.0, abs(float(axis @ want))))
+        if angle > MAX_ANGLE:
+            return (f"the closing axis is {math.degrees(angle):.0f} degrees from the direction the sub-goal "
+                    f"narrows the cluster (at most {math.degrees(MAX_ANGLE):.0f})")
+    return None

@@ -1,0 +1,316 @@
+"""The pipeline's fine stage at the ci preset: it sculpts after it places (presses for 'flatten', checked
+grasps from the action model), writes goal.ply, tells the reasoner what it cannot make, resumes a
+world that cannot be replayed from its recorded captures, and refuses bad input with one line."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.cli.main import main
+from pipeline.common.errors import InputError
+from pipeline.llm.rule import RuleReasoner
+from pipeline.runner import TrialConfig
+from pipeline.runner import trial as trial_mod
+from pipeline.runner.trial import Decision, config_of_trial, refine_stage, run_trial
+from pipeline.subgoal.grasp_check import check_grasp, narrowing_direction
+from pipeline.trial import TrialReader
+from pipeline.world.base import WORLDS, Grasp, Press
+
+SAMPLE = str(Path(__file__).parent / "data" / "action_sample")
+THIN = json.dumps({"done": False, "reason": "scripted: thin the bottom cluster across x",
+                   "modifications": [{"cluster": 0, "function": "thin", "direction": [0, 1, 0], "weight": 0.5}]})
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> str:
+    import torch
+
+    from pipeline.action_model.train import ActionConfig, train_actions
+
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("ckpt") / "run"
+    return str(train_actions(ActionConfig(data=SAMPLE, mode="end_to_end", pretrained=""), out, debug=True,
+                             progress=False))
+
+
+def _cfg(checkpoint: str, **kw) -> TrialConfig:
+    base = dict(prompt="line", seed=0, preset="ci", source="pipeline", action_model=checkpoint,
+                max_refine_steps=2, render_cameras=("iso",))
+    return TrialConfig(**{**base, **kw})
+
+
+# --- the rule reasoner's pipeline refines 'line' with presses, and goal.ply is written ---------------
+@pytest.fixture(scope="module")
+def line_trial(tmp_path_factory, checkpoint) -> Path:
+    out = tmp_path_factory.mktemp("pipeline") / "line"
+    meta = run_trial(_cfg(checkpoint), out)
+    assert meta["status"] == "done", meta["reason"]
+    return out
+
+
+def test_pipeline_presses_after_it_places(line_trial):
+    r = TrialReader(line_trial)
+    steps = r.steps()
+    kinds = [s.action["kind"] for s in steps]
+    assert kinds[:4] == ["place"] * 4 and len(kinds) == 6
+    for s in steps[4:]:  # the rule reasoner flattens the ball-high line: the press rule executes it
+        assert s.action["kind"] == "press" and s.action["modification"]["function"] == "flatten"
+        assert s.action["chosen_by"].startswith("press rule") and s.action["world"]["contact"]
+        assert set(s.action["press"]) == {"x", "y", "z", "rz"} and s.action["press"]["z"] >= 0.003
+    refine = [e for e in r.events() if e["kind"] == "refine"]
+    assert [e["outcome"] for e in refine] == ["press", "press"]
+
+
+def test_pipeline_trial_writes_its_goal_and_evaluation_measures_against_it(line_trial, tmp_path):
+    r = TrialReader(line_trial)
+    assert r.meta["goal"] == "goal.ply" and r.meta["goal_made"]["prior"] == "line"
+    goal = r.goal_cloud()
+    assert goal.shape == (4096, 3) and goal[:, 2].max() < 0.015
+    assert any(e["kind"] == "goal" for e in r.events())
+    import shutil
+
+    from pipeline.common.io import read_json
+
+    copy = tmp_path / "scored"
+    shutil.copytree(line_trial, copy)
+    assert main(["score", str(copy), "--no-pointclip"]) == 0
+    scores = read_json(copy / "scores.json")
+    assert scores["geometry_reason"] is None and scores["geometry"]["goal"] == "goal.ply"
+    assert 0 < scores["geometry"]["cd"] < 0.01
+
+
+# --- the grasp check ------------------------------------------------------------------------------
+def _ball_cluster(rng, centre=(0.0, 0.0), r=0.009) -> np.ndarray:
+    v = rng.normal(size=(256, 3))
+    v = v / np.linalg.norm(v, axis=1, keepdims=True) * r
+    return v + np.array([centre[0], centre[1], 0.008])
+
+
+def test_grasp_check_accepts_a_squeeze_that_makes_the_change():
+    from pipeline.geometry.modify import thin
+
+    rng = np.random.default_rng(0)
+    state = _ball_cluster(rng)
+    goal = thin(state, [0.0, 1.0, 0.0], 0.5)  # narrower along x
+    assert np.allclose(np.abs(narrowing_direction(state, goal)), [1.0, 0.0], atol=0.05)
+    assert check_grasp(Grasp(0.0, 0.0, 0.0101, 0.1, 0.012), state, goal) is None  # closes along x
+    assert "degrees from the direction" in check_grasp(Grasp(0.0, 0.0, 0.0101, math.pi / 2 - 0.1, 0.012), state, goal)
+    assert "outside its reach" in check_grasp(Grasp(0.03, 0.0, 0.0101, 0.0, 0.012), state, goal)
+    assert "wider than the cluster" in check_grasp(Grasp(0.0, 0.0, 0.0101, 0.0, 0.03), state, goal)
+    flat = state.copy()
+    flat[:, 2] = 0.5 * flat[:, 2]  # flatten changes no horizontal spread: no direction to check
+    assert narrowing_direction(state, flat) is None
+    assert check_grasp(Grasp(0.0, 0.0, 0.0101, 1.2, 0.012), state, flat) is None
+
+
+class ScriptedSubgoals(RuleReasoner):
+    """The rule reasoner for planning; the sub-goal role answers ``reply`` and keeps every request."""
+
+    def __init__(self, reply: str, **kw):
+        super().__init__(**kw)
+        self.reply, self.requests = reply, []
+
+    def _complete(self, messages, request):
+        if request.role != "subgoal":
+            return super()._complete(messages, request)
+        self.requests.append(request)
+        return self.reply
+
+
+def _scripted(monkeypatch, reply: str) -> list:
+    made = []
+
+    def make(cfg, writer):
+        made.append(ScriptedSubgoals(reply, prior=cfg.prior, seed=cfg.seed, max_retries=0))
+        return made[-1]
+
+    monkeypatch.setattr(trial_mod, "make_backend_for", make)
+    return made
+
+
+def _predictor(monkeypatch, grasp_of):
+    from pipeline.action_model import policy
+
+    class Fixed:
+        def predict_grasp(self, clusters, subgoal, cluster):
+            return grasp_of(np.asarray(clusters)[cluster])
+
+    monkeypatch.setattr(policy.GraspPredictor, "from_checkpoint", classmethod(lambda cls, path: Fixed()))
+
+
+def test_a_grasp_that_cannot_make_the_change_is_not_executed_and_the_reasoner_is_told(
+        tmp_path, monkeypatch, checkpoint):
+    made = _scripted(monkeypatch, THIN)
+    # the model's grasp closes across y, where the sub-goal narrows the cluster along x
+    _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, math.pi / 2 - 0.01,
+                                            0.01))
+    meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
+    assert meta["status"] == "done"
+    r = TrialReader(tmp_path / "t")
+    assert [s.action["kind"] for s in r.steps()] == ["place"] * 4  # nothing executed
+    rejected = [e for e in r.events() if e["kind"] == "action_rejected"]
+    assert len(rejected) == 3 and all("degrees from the direction" in e["reason"] for e in rejected)
+    done = [e for e in r.events() if e["kind"] == "refine"][-1]
+    assert done["outcome"] == "done" and "cannot make any of the 3" in done["reason"]
+    payloads = [q.payload["unavailable"] for q in made[0].requests]
+    assert payloads[0] == [] and len(payloads[1]) == 1 and payloads[1][0]["function"] == "thin"
+    assert "the robot cannot make them" in made[0].requests[1].prompt
+
+
+def test_a_grasp_that_makes_the_change_is_executed(tmp_path, monkeypatch, checkpoint):
+    _scripted(monkeypatch, THIN)
+    _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, 0.0,
+                                            0.8 * float(np.ptp(c[:, 0]))))
+    meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
+    assert meta["status"] == "done"
+    last = TrialReader(tmp_path / "t").steps()[-1]
+    assert last.action["kind"] == "grasp" and last.action["chosen_by"].startswith("action model")
+    assert last.action["world"]["contact"]
+
+
+def test_a_press_the_world_refuses_is_logged_and_the_loop_goes_on(tmp_path, checkpoint):
+    from pipeline.runner.steps import Timings
+    from pipeline.trial import TrialWriter
+
+    cfg = _cfg(checkpoint, max_refine_steps=2)
+    writer = TrialWriter.create(tmp_path / "t", prompt="line", seed=0, config={}, source="pipeline")
+    writer.write_plan({"prompt": "line", "cells": [[2, 2, 0]], "iterations": [], "prior": None})
+    rec = trial_mod.coarse_stage(cfg, writer, Timings(), [[2, 2, 0]])
+    asked = []
+
+    def decide(it, obs):
+        asked.append(it)
+        return Decision("act", Press(0.0, 0.0, 0.001 if it == 0 else 0.008, 0.0))  # 1 mm: below the floor
+
+    refine_stage(cfg, writer, rec, decide)
+    refine = [e for e in TrialReader(tmp_path / "t").events() if e["kind"] == "refine"]
+    assert asked == [0, 1] and refine[0]["outcome"] == "refused" and "field 'z'" in refine[0]["reason"]
+    assert refine[1]["outcome"] == "press"
+
+
+# --- a world that cannot be replayed resumes from its recorded captures ----------------------------
+class _Killed(BaseException):
+    pass
+
+
+@pytest.fixture
+def robot_world():
+    """A simulator behind a robot's capabilities: not replayable, and its clay persists between
+    'connections' (a new world object finds the clay as it was left, as a robot cell does)."""
+    from pipeline.world.sim import SimWorld
+
+    cells = {}
+
+    class PersistentRobot(SimWorld):
+        replayable = False
+
+        def __init__(self, config, seed):
+            super().__init__(config, seed=seed)
+            self.placed_here = 0
+            if "state" in cells:
+                self.restore(cells["state"])
+                self.history = list(cells["history"])
+
+        def _keep(self):
+            cells["state"], cells["history"] = self.snapshot(), list(self.history)
+
+        def place_ball(self, cell):
+            super().place_ball(cell)
+            self.placed_here += 1
+            self._keep()
+
+        def press(self, action):
+            super().press(action)
+            self._keep()
+
+    @WORLDS.register("test-robot")
+    def _make(preset="ci", seed=0, overrides=None, **_):
+        from pipeline.world.config import load_preset
+
+        world = PersistentRobot(load_preset(preset, dict(overrides or {})), seed)
+        cells.setdefault("made", []).append(world)
+        return world
+
+    yield cells
+    WORLDS._items.pop("test-robot")
+
+
+def test_a_world_that_cannot_be_replayed_resumes_without_replay(tmp_path, checkpoint, robot_world):
+    cfg = _cfg(checkpoint, world_backend="test-robot", max_refine_steps=2)
+
+    def kill_after_first_press(i, info):
+        if info["kind"] == "press":
+            raise _Killed()
+
+    with pytest.raises(_Killed):
+        run_trial(cfg, tmp_path / "t", on_step=kill_after_first_press)
+    assert config_of_trial(tmp_path / "t").world_backend == "test-robot"
+    meta = run_trial(config_of_trial(tmp_path / "t"), tmp_path / "t", resume=True)
+    assert meta["status"] == "done"
+    second = robot_world["made"][-1]
+    assert second.placed_here == 0  # nothing was re-executed on the robot
+    r = TrialReader(tmp_path / "t")
+    assert [s.action["kind"] for s in r.steps()] == ["place"] * 4 + ["press"] * 2
+    ev = [e for e in r.events() if e["kind"] == "resumed_without_replay"]
+    assert len(ev) == 1 and ev[0]["world"] == "test-robot" and ev[0]["completed_steps"] == 5
+
+
+# --- bad input: one line naming the field, nothing written ------------------------------------------
+def _cli(argv, capsys) -> tuple[int, str]:
+    rc = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    return rc, err[-1] if err else ""
+
+
+def test_unknown_world_backend_exits_2_naming_the_field(tmp_path, capsys):
+    rc, err = _cli(["oracle", "--prompt", "X", "--out", str(tmp_path / "t"), "--world-backend", "franka-lab"], capsys)
+    assert rc == 2 and "field 'world_backend'" in err and "franka-lab" in err and "sim" in err
+    assert not (tmp_path / "t").exists()
+
+
+def test_a_goal_file_that_does_not_parse_exits_2_naming_the_file(tmp_path, capsys):
+    bad = tmp_path / "goal.ply"
+    bad.write_text("not a ply file\n")
+    rc, err = _cli(["oracle", "--prompt", "X", "--out", str(tmp_path / "t"), "--goal", str(bad)], capsys)
+    assert rc == 2 and str(bad) in err and "not a PLY file" in err
+    far = tmp_path / "far.npy"
+    np.save(far, np.full((100, 3), 0.2))
+    rc, err = _cli(["oracle", "--prompt", "X", "--out", str(tmp_path / "t"), "--goal", str(far)], capsys)
+    assert rc == 2 and str(far) in err and "outside the workspace" in err
+    assert not (tmp_path / "t").exists()
+
+
+def test_a_goal_file_becomes_the_oracles_goal_and_plan(tmp_path):
+    from pipeline.world.balls import sample_ball
+
+    rng = np.random.default_rng(0)
+    goal = np.concatenate([sample_ball(rng, 300) + [x, 0.0, 0.0075] for x in (-0.0075, 0.0075)])
+    np.save(tmp_path / "two.npy", goal)
+    meta = run_trial(TrialConfig(prompt="two balls", source="oracle", goal_file=str(tmp_path / "two.npy"),
+                                 max_refine_steps=0), tmp_path / "t")
+    assert meta["status"] == "done"
+    from pipeline.prior.base import voxelize
+
+    r = TrialReader(tmp_path / "t")
+    want = {tuple(int(v) for v in c) for c in np.argwhere(voxelize(goal))}
+    assert {tuple(c) for c in r.plan()["cells"]} == want and len(want) >= 2  # the file's occupancy, placed
+    assert [s.action["kind"] for s in r.steps()] == ["place"] * len(want)
+    assert r.meta["goal_made"]["method"] == "user file" and np.allclose(r.goal_cloud(), goal, atol=1e-6)
+
+
+def test_resume_keeps_the_goal_it_wrote(line_trial, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(line_trial, copy)
+    before = (copy / "goal.ply").read_bytes()
+    with pytest.raises(InputError, match="never rewritten"):
+        from pipeline.trial import TrialWriter
+
+        TrialWriter(copy).write_goal(np.zeros((10, 3)), {})
+    assert (copy / "goal.ply").read_bytes() == before
