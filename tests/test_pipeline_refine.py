@@ -102,6 +102,8 @@ def test_grasp_check_accepts_a_squeeze_that_makes_the_change():
     assert "degrees from the direction" in check_grasp(Grasp(0.0, 0.0, 0.0101, math.pi / 2 - 0.1, 0.012), state, goal)
     assert "outside its reach" in check_grasp(Grasp(0.03, 0.0, 0.0101, 0.0, 0.012), state, goal)
     assert "wider than the cluster" in check_grasp(Grasp(0.0, 0.0, 0.0101, 0.0, 0.03), state, goal)
+    # off-centre along the closing axis: one fingertip would push the ball aside, not squeeze it
+    assert "one fingertip closes outside" in check_grasp(Grasp(0.007, 0.0, 0.0101, 0.0, 0.012), state, goal)
     flat = state.copy()
     flat[:, 2] = 0.5 * flat[:, 2]  # flatten changes no horizontal spread: no direction to check
     assert narrowing_direction(state, flat) is None

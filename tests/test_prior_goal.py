@@ -69,7 +69,7 @@ def test_goal_is_deterministic_and_recorded(goals):
     assert not np.array_equal(other.cloud, again.cloud)
     m = again.made
     assert m["prior"] == "x" and m["solid"] == "template mask" and m["method"].startswith("prior shape scaled")
-    assert {"scale_xy", "scale_z", "fit_cd_mm", "params", "seed"} <= set(m)
+    assert {"scale_xy", "scale_z", "fit_emd_mm", "params", "seed"} <= set(m)
 
 
 def test_the_x_goal_is_one_piece_of_two_crossing_bars(goals):

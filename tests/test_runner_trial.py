@@ -349,7 +349,7 @@ def test_oracle_candidates_thin_the_clay_to_the_goal():
     """Where the goal is narrower than the clay, the best candidates close across that direction, to
     the goal's width; no candidate closes wider than the clay is."""
     from pipeline.common.seeding import make_rng
-    from pipeline.runner.oracle import candidate_centres, candidate_grasps, point_spacing, run_width, width_height
+    from pipeline.runner.oracle import candidate_grasps, point_spacing, run_width
 
     rng = np.random.default_rng(0)
     clay = rng.uniform([-0.02, -0.008, 0.0], [0.02, 0.008, 0.015], size=(3000, 3))  # 16 mm thick in y
@@ -366,11 +366,8 @@ def test_oracle_candidates_thin_the_clay_to_the_goal():
         assert abs(abs(c.rz) - np.pi / 2) < 1e-6  # across y, the direction the goal is thinner in
         assert abs(c.d - 0.0125) < 1e-6  # the goal's width there
     sp = point_spacing(clay)
-    centres = {(round(c[0], 6), round(c[1], 6)): c for c in candidate_centres(clay, goal, [[2, 2, 0], [1, 2, 0], [3, 2, 0]])}
-    for c in cands:  # widths are compared at width_height of the centre (this clay is 15 mm tall: at most 7.5 mm)
-        centre = centres[(round(c.x, 6), round(c.y, 6))]
-        zw = width_height(clay, centre)
-        assert zw <= 0.0075 + 1e-9 and c.d < run_width(clay, np.array([c.x, c.y, zw]), c.rz, sp)
+    for c in cands:  # no squeeze closes wider than the slab of clay its plates sweep
+        assert c.d < run_width(clay, np.array([c.x, c.y, c.z]), c.rz, sp, slab=(0.01, 0.01))
 
 
 def test_an_oracle_trial_does_not_load_torch(tmp_path):

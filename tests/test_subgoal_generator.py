@@ -39,12 +39,19 @@ def _cd_to_template(shape: str, clusters: np.ndarray) -> float:
 
 
 def test_rule_subgoal_makes_a_squat_column_taller(rule):
+    """A column of two layers is too low: the reasoner asks for a change that makes clay taller (a squeeze
+    raises what it narrows), and what it expects of it is closer to the column."""
+    from pipeline.subgoal.search import expected_effect
+
     squat = clusters_of([c for c in shape_prior("column").cells() if c[2] < 2])
     res = generate_subgoal("column", squat, rule)
     assert res.ok and not res.done and res.modifications
     assert res.goal_clusters.shape == (10, 256, 3) and res.goal_clusters.dtype == np.float32
-    assert res.goal_clusters[..., 2].max() > squat[..., 2].max()
-    assert _cd_to_template("column", res.goal_clusters) < _cd_to_template("column", squat)
+    expected = squat.copy()
+    for m in res.modifications:
+        expected[m.cluster] = expected_effect(expected[m.cluster], m)
+    assert expected[..., 2].max() > squat[..., 2].max()
+    assert _cd_to_template("column", expected) < _cd_to_template("column", squat)
 
 
 def test_rule_search_thins_a_diagonal_bar_across_its_diagonal():
@@ -55,7 +62,9 @@ def test_rule_search_thins_a_diagonal_bar_across_its_diagonal():
     across = rng.uniform(-1, 1, 4000)
     z = rng.uniform(0.0, 0.015, 4000)
     bar = lambda w: np.stack([t + across * w / np.sqrt(2), t - across * w / np.sqrt(2), z], 1)  # noqa: E731
-    clay, template = bar(0.0075)[:2560].reshape(10, 256, 3), bar(0.004)
+    clay = bar(0.0075)[:2560].reshape(10, 256, 3)
+    template = bar(0.004)
+    template[:, 2] *= 0.0075 / 0.004  # the same clay, thinner: taller by as much (a squeeze keeps the volume)
     res = greedy_modifications(clay, template, max_modifications=1)
     assert not res.done and res.modifications[0].function == "thin"
     d = np.asarray(res.modifications[0].direction)

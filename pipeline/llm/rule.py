@@ -46,7 +46,7 @@ class RuleReasoner(LLMBackend):
     is_llm = False
 
     def __init__(self, prior: str = "templates", seed: int = 0, layers_per_call: int = 1,
-                 max_modifications: int = 3, subgoal_margin: float = 0.005, max_retries: int = 0,
+                 max_modifications: int = 3, subgoal_margin: float = 0.02, max_retries: int = 0,
                  cache_dir: str | None = None):
         super().__init__("rule-based", max_retries=max_retries, cache_dir=cache_dir)
         self.prior_name = prior

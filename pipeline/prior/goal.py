@@ -30,7 +30,7 @@ from .base import PriorResult, metres_to_grid
 GOAL_POINTS = 4096  # points of goal.ply (uniform in the solid)
 SURFACE_POINTS = 2048  # points of the visible surface
 FIT_STEPS = 9  # members of the scale family compared with the planned balls
-FIT_POINTS = 512  # points per cloud in that comparison
+FIT_POINTS = 1024  # points per cloud in that comparison
 VOLUME_STEP = 0.001  # m, lattice step of the volume and bounding-box estimate (75 per grid side)
 SHELL = 0.0015  # m, a solid point is on the surface when a step this long leaves the solid
 WORKSPACE = GRID_CELLS * CELL_SIZE  # m, the grid's side: the goal stays inside it
@@ -166,26 +166,32 @@ def smooth_goal(prior: PriorResult, cells, *, points: int = GOAL_POINTS, seed: i
     lo, hi = body.min(0) - VOLUME_STEP / 2, body.max(0) + VOLUME_STEP / 2
     centre = (lo + hi) / 2
     footprint = float(np.max(hi[:2] - lo[:2]))
-    # the family s_h in [1, sqrt(r)] (either order), kept inside the grid's workspace
+    # the family s_h between r^(1/3) (isotropic) and 1 (footprint kept), kept inside the grid's workspace
     s_max_h = WORKSPACE / max(footprint, 1e-9)
     s_max_z = WORKSPACE / max(float(hi[2]), 1e-9)
-    s_lo, s_hi = sorted((1.0, math.sqrt(r)))
+    s_lo, s_hi = sorted((1.0, r ** (1.0 / 3.0)))
     s_lo = max(s_lo, math.sqrt(r / s_max_z))  # s_z = r / s_h^2 <= s_max_z
     s_hi = min(s_hi, s_max_h)
     if s_lo > s_hi:  # cannot fit: the widest allowed shape, as tall as it must be
         s_lo = s_hi
     fit_rng = make_rng(seed, "goal-fit")
     balls = ideal_balls(cells, fit_rng)
+    balls = balls[fit_rng.choice(len(balls), FIT_POINTS, replace=len(balls) < FIT_POINTS)]
+    # one uniform sample of the unscaled solid, scaled for every member: the members are compared on the
+    # same points, so the choice does not follow sampling noise
+    unit = _Scaled(solid, centre, lo, hi, 1.0, 1.0).sample(FIT_POINTS, fit_rng)
+    base = np.array([centre[0], centre[1], 0.0])
     from pipeline.geometry.distances import emd
 
     best = None
     for s_h in np.linspace(s_lo, s_hi, FIT_STEPS):
         s_z = min(r / s_h ** 2, s_max_z)
-        scaled = _Scaled(solid, centre, lo, hi, float(s_h), float(s_z))
-        cd = emd(scaled.sample(FIT_POINTS, fit_rng), balls[fit_rng.choice(len(balls), FIT_POINTS, replace=len(balls) < FIT_POINTS)], method="exact")
-        if best is None or cd < best[0] - 1e-12:
-            best = (cd, float(s_h), float(s_z), scaled)
-    cd, s_h, s_z, scaled = best
+        member = base + (unit - base) * np.array([s_h, s_h, s_z])
+        cost = emd(member, balls, method="exact")
+        if best is None or cost < best[0] - 1e-12:
+            best = (cost, float(s_h), float(s_z))
+    cd, s_h, s_z = best
+    scaled = _Scaled(solid, centre, lo, hi, s_h, s_z)
     rng = make_rng(seed, "goal-sample")
     cloud = scaled.sample(int(points), rng).astype(np.float32)
     surface = scaled.surface(SURFACE_POINTS, rng).astype(np.float32)
@@ -194,7 +200,7 @@ def smooth_goal(prior: PriorResult, cells, *, points: int = GOAL_POINTS, seed: i
             "balls": len(cells), "volume_m3": v_clay, "shape_volume_m3": v_shape,
             "scale_xy": round(s_h, 4), "scale_z": round(s_z, 4), "centre_m": [round(float(v), 6) for v in centre[:2]],
             "volume_ratio": round(s_h * s_h * s_z / r, 4) if r > 0 else None,
-            "fit_cd_mm": round(cd * 1000, 3), "points": int(points), "seed": int(seed)}
+            "fit_emd_mm": round(cd * 1000, 3), "points": int(points), "seed": int(seed)}
     return SmoothGoal(cloud=cloud, surface=surface, made=made)
 
 

@@ -91,11 +91,14 @@ def point_spacing(points: np.ndarray) -> float:
     return float(np.median(d[:, 1]))
 
 
-def run_interval(points: np.ndarray, point: np.ndarray, rz: float, spacing: float) -> tuple[float, float] | None:
+def run_interval(points: np.ndarray, point: np.ndarray, rz: float, spacing: float,
+                 slab: tuple[float, float] | None = None) -> tuple[float, float] | None:
     """The contiguous run of the solid ``points`` (M, 3) along the closing axis (cos rz, sin rz, 0) through
     ``point``, as (start, end) in metres along the axis from ``point``: points near the axis whose gaps are
     under 1.6 sampling steps (and at least MIN_GAP), widened by half a step at each end for the samples'
-    own extent; None when no point lies near ``point``.
+    own extent; None when no point lies near ``point``. ``slab`` (half width across the axis, half height),
+    m: count the points of that slab about the axis instead of a thin band (what the fingertip plates
+    sweep: everything between them is squeezed).
 
     Unlike grasp_data.local_width, other parts of the shape further along the axis do not count: the
     far bar of an X is not between the fingertips."""
@@ -104,7 +107,8 @@ def run_interval(points: np.ndarray, point: np.ndarray, rz: float, spacing: floa
     rel = np.asarray(points, np.float64) - point
     # a band wide enough to hold points of an irregular sample (clay particles), gaps a sample can have
     band, gap = max(0.75 * math.sqrt(2.0) * spacing, MIN_BAND), max(1.6 * spacing, MIN_GAP)
-    t = np.sort(rel[(np.abs(rel @ v) < band) & (np.abs(rel[:, 2]) < band)] @ u)
+    bv, bz = slab if slab is not None else (band, band)
+    t = np.sort(rel[(np.abs(rel @ v) < bv) & (np.abs(rel[:, 2]) < bz)] @ u)
     if len(t) == 0:
         return None
     i = int(np.argmin(np.abs(t)))
@@ -118,9 +122,10 @@ def run_interval(points: np.ndarray, point: np.ndarray, rz: float, spacing: floa
     return float(t[lo]) - spacing / 2, float(t[hi]) + spacing / 2
 
 
-def run_width(points: np.ndarray, point: np.ndarray, rz: float, spacing: float) -> float:
+def run_width(points: np.ndarray, point: np.ndarray, rz: float, spacing: float,
+              slab: tuple[float, float] | None = None) -> float:
     """Width (m) of ``run_interval`` (0 when there is none)."""
-    run = run_interval(points, point, rz, spacing)
+    run = run_interval(points, point, rz, spacing, slab)
     return 0.0 if run is None else run[1] - run[0]
 
 
@@ -162,18 +167,19 @@ def candidate_centres(particles: np.ndarray, goal: np.ndarray, cells=None, max_e
 
 
 def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: dict,
-                     rng: np.random.Generator, cells=None) -> list[Grasp]:
+                     rng: np.random.Generator, cells=None, plate: tuple[float, float] = (0.02, 0.02)) -> list[Grasp]:
     """Up to ``n`` grasps that shape the clay toward the goal, most promising first.
 
-    particles: (P, 3) clay, goal: (G, 3) solid goal cloud, metres; cells: the goal's occupied cells.
-    At each centre (``candidate_centres``) and each of SHAPING_TURNS closing directions, the clay's and
-    the goal's runs along the closing axis are compared (``run_interval``): where the goal's run is
+    particles: (P, 3) clay, goal: (G, 3) solid goal cloud, metres; cells: the goal's occupied cells;
+    plate: the fingertip plates' (width, height), m. At each centre (``candidate_centres``) and each of
+    SHAPING_TURNS closing directions, the clay's and the goal's runs along the closing axis, in the slab
+    the plates sweep at the grasp's height, are compared (``run_interval``): where the goal's run is
     narrower and lies within the clay's, the fingertips close on the goal's run, centred on it, to its
     width (the clay is squeezed to it, and flows along the other axes, into the gaps between balls; a
     column's arms are pushed in to the column's width, not each arm to a chord of its edge: a centre
-    must lie inside the goal across the closing axis by a quarter of the goal's run); where it
-    is as wide, a gentle squeeze (FLATTEN) at the centre flattens the ball's round flank against the
-    goal's flat face. Candidates are ranked by the share of the clay's
+    must lie inside the goal across the closing axis by a quarter of the goal's run), and halfway
+    there at half the rank; where it is as wide, a gentle squeeze (FLATTEN) at the centre flattens the
+    ball's round flank against the goal's flat face. Candidates are ranked by the share of the clay's
     width that the goal lacks; at each centre the goal's thinnest direction comes first (a sculptor
     thins a bar across it, not along a diagonal), other directions at half weight and less, with a
     little noise to break ties.
@@ -185,14 +191,15 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
     hi = {k: b[1] for k, b in ACTION_BOUNDS.items()}
     z_min = limits.get("z_min") or lo["z"]
     d_max = min(hi["d"], 0.999 * (limits.get("d_max") or hi["d"]))
+    slab = (0.5 * plate[0], 0.5 * plate[1])
     scored: list[tuple[float, Grasp]] = []
     for c in candidate_centres(pts, goal, cells):
         x, y = float(np.clip(c[0], lo["x"], hi["x"])), float(np.clip(c[1], lo["y"], hi["y"]))
-        zw = width_height(pts, c)
-        z = float(np.clip(zw, z_min + 1e-4, hi["z"]))
-        c = np.array([x, y, zw])  # the widths where the fingertips will close
+        z = float(np.clip(width_height(pts, c), z_min + 1e-4, hi["z"]))
+        c = np.array([x, y, z])  # where the fingertips close: the runs are of the slab they sweep
         turns = [wrap_rz(-math.pi / 2 + k * math.pi / SHAPING_TURNS) for k in range(SHAPING_TURNS)]
-        runs = [(rz, run_interval(pts, c, rz, sp_clay), run_interval(goal, c, rz, sp_goal)) for rz in turns]
+        runs = [(rz, run_interval(pts, c, rz, sp_clay, slab), run_interval(goal, c, rz, sp_goal, slab))
+                for rz in turns]
         thinnest = min((g[1] - g[0] for _, cr, g in runs if cr is not None and g is not None), default=0.0)
         for rz, crun, grun in runs:
             if crun is None or grun is None:  # no clay to grasp, or no goal here (a squeeze cannot put it back)
@@ -209,7 +216,8 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
                     continue  # the centre is at the goal's edge: its run there is a chord, not a thin part
                 primary = gw <= 1.02 * thinnest
                 shift = 0.5 * (grun[0] + grun[1])
-                options = [((1.0 - gw / cw) * (1.0 if primary else 0.5 * thinnest / gw), gw, shift)]
+                score = (1.0 - gw / cw) * (1.0 if primary else 0.5 * thinnest / gw)
+                options = [(score, gw, shift), (0.5 * score, 0.5 * (gw + cw), shift)]  # and halfway there
             else:
                 options = [(0.05 * (1.0 - f), f * cw, 0.0) for f in FLATTEN]
             for score, d, shift in options:
@@ -218,9 +226,27 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
                     continue
                 gx = float(np.clip(x + shift * u[0], lo["x"], hi["x"]))
                 gy = float(np.clip(y + shift * u[1], lo["y"], hi["y"]))
-                scored.append((score + rng.uniform(0.0, 1e-3), Grasp(gx, gy, z, rz, d)))
-    scored.sort(key=lambda sg: -sg[0])
-    return [g for _, g in scored[:n]]
+                scored.append((score + rng.uniform(0.0, 1e-3), Grasp(gx, gy, z, rz, d), (x, y)))
+    return _round_robin(scored, n)
+
+
+def _round_robin(scored: list[tuple], n: int) -> list:
+    """The ``n`` best of (score, candidate, place) triples, taken in turns across places (best place first,
+    then each place's next best), so that the few candidates simulated cover the clay, not one spot."""
+    by_place: dict = {}
+    seen = set()
+    for score, cand, place in sorted(scored, key=lambda t: -t[0]):
+        key = tuple(round(v, 5) for v in cand.as_array())
+        if key not in seen:  # centres that shift onto one run give the same grasp
+            seen.add(key)
+            by_place.setdefault(place, []).append(cand)
+    out: list = []
+    rounds = max((len(v) for v in by_place.values()), default=0)
+    for r in range(rounds):
+        for cands in by_place.values():
+            if r < len(cands) and len(out) < n:
+                out.append(cands[r])
+    return out
 
 
 def goal_tops(goal: np.ndarray) -> dict[tuple[int, int], float]:
@@ -236,9 +262,11 @@ def goal_tops(goal: np.ndarray) -> dict[tuple[int, int], float]:
 
 def press_to_goal(particles: np.ndarray, tops: dict, x: float, y: float, rz: float, cfg) -> tuple[Press, float] | None:
     """The press at (x, y) with pads turned by ``rz`` that brings the clay under the pad down to the goal's
-    top (the median of the goal's height map ``tops`` over the footprint's clay bins), and its rank: the
-    clay above that height (sum of the particles' excess heights, times the share of those bins the goal
-    covers). None where no clay is under the pad, the goal has nothing under it, or nothing stands above."""
+    top (the highest of the goal's height map ``tops`` over the footprint's clay bins: a pad that also
+    covers a part the goal wants taller, a chair's back beside its seat, must not crush it), and its rank:
+    the clay above that height (sum of the particles' excess heights, times the share of those bins the
+    goal covers). None where no clay is under the pad, the goal has nothing under it, or nothing stands
+    above."""
     from pipeline.world import gripper
 
     lo = {k: b[0] for k, b in PRESS_BOUNDS.items()}
@@ -252,7 +280,7 @@ def press_to_goal(particles: np.ndarray, tops: dict, x: float, y: float, rz: flo
     goal_z = [tops[b] for b in bins if b in tops]
     if not goal_z:
         return None
-    z = float(np.clip(np.median(goal_z), lo["z"], hi["z"]))
+    z = float(np.clip(max(goal_z), lo["z"], hi["z"]))
     excess = np.clip(particles[under, 2] - z, 0.0, None)
     if excess.max() < PRESS_EXCESS_MIN:
         return None
@@ -262,7 +290,7 @@ def press_to_goal(particles: np.ndarray, tops: dict, x: float, y: float, rz: flo
 def candidate_presses(particles: np.ndarray, goal: np.ndarray, n: int, cfg, rng: np.random.Generator,
                       cells=None) -> list[Press]:
     """Up to ``n`` presses that bring clay standing above the goal down to the goal's top, most promising
-    first: ``press_to_goal`` at each centre (``candidate_centres``) and PRESS_TURNS pad rotations (the
+    first, the centres in turns: ``press_to_goal`` at each centre (``candidate_centres``) and PRESS_TURNS pad rotations (the
     pads' footprint is pipeline.world.gripper.under_pad's of the world config ``cfg``)."""
     pts = np.asarray(particles, np.float64)
     tops = goal_tops(goal)
@@ -271,9 +299,8 @@ def candidate_presses(particles: np.ndarray, goal: np.ndarray, n: int, cfg, rng:
         for k in range(PRESS_TURNS):
             found = press_to_goal(pts, tops, float(c[0]), float(c[1]), -math.pi / 2 + k * math.pi / PRESS_TURNS, cfg)
             if found is not None:
-                scored.append((found[1] + rng.uniform(0.0, 1e-9), found[0]))
-    scored.sort(key=lambda sp: -sp[0])
-    return [p for _, p in scored[:n]]
+                scored.append((found[1] + rng.uniform(0.0, 1e-9), found[0], (float(c[0]), float(c[1]))))
+    return _round_robin(scored, n)
 
 
 def follow_up_press(particles: np.ndarray, goal_tops_map: dict, grasp: Grasp, cfg) -> Press | None:
@@ -372,7 +399,9 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
         with timings.stage("oracle_search"):
             rng = make_rng(cfg.seed, "oracle-candidates", it)
             parts = world.particles()
-            candidates: list = candidate_grasps(parts, goal, cfg.oracle_candidates, limits, rng, cells=cells)
+            plate = (world.config.gripper.plate_width, world.config.gripper.plate_height)
+            candidates: list = candidate_grasps(parts, goal, cfg.oracle_candidates, limits, rng, cells=cells,
+                                                plate=plate)
             if world.can_press:
                 candidates += candidate_presses(parts, goal, cfg.oracle_presses, world.config, rng, cells=cells)
             plan, best_d, current, tried = _search(world, objective, candidates, follow_up)

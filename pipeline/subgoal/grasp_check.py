@@ -4,8 +4,9 @@ A grasp from the action model is executed only when it could make the change the
 its cluster (state S, sub-goal G, both (P, 3) metres):
 - reach: the fingertip midpoint lies over the cluster, within its horizontal radius (the largest x-y
   distance of its points from its centroid) plus REACH_MARGIN;
-- contact: the cluster is wider along the closing axis than the fingertip distance d, so the
-  fingertips close on it;
+- contact: both fingertips close on the cluster: along the closing axis, the cluster reaches past
+  each fingertip's final position (d/2 either side of the midpoint), so the grasp squeezes it rather
+  than pushing it aside with one fingertip;
 - direction: a squeeze narrows clay along its closing axis, so the closing axis must lie within
   MAX_ANGLE of the horizontal direction the sub-goal narrows the cluster most: the eigenvector of the
   smallest eigenvalue of cov_xy(G) - cov_xy(S) (thin across a direction, shorten along it and
@@ -51,9 +52,13 @@ def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray) -> str | None
         return (f"the grasp point is {off * 1000:.1f} mm from the cluster's centre, outside its reach "
                 f"({(radius + REACH_MARGIN) * 1000:.1f} mm)")
     axis = np.array([math.cos(grasp.rz), math.sin(grasp.rz)])
-    extent = float(np.ptp(s[:, :2] @ axis))
-    if grasp.d >= extent:
-        return f"the fingertips close to {grasp.d * 1000:.1f} mm, wider than the cluster ({extent * 1000:.1f} mm)"
+    t = (s[:, :2] - np.array([grasp.x, grasp.y])) @ axis
+    if grasp.d >= float(np.ptp(t)):
+        return (f"the fingertips close to {grasp.d * 1000:.1f} mm, wider than the cluster "
+                f"({float(np.ptp(t)) * 1000:.1f} mm)")
+    if t.min() > -grasp.d / 2 or t.max() < grasp.d / 2:
+        return (f"one fingertip closes outside the cluster (it spans {t.min() * 1000:.1f} to {t.max() * 1000:.1f} mm "
+                f"about the grasp point along the closing axis, the fingertips stop at +-{grasp.d * 500:.1f} mm)")
     want = narrowing_direction(s, goal)
     if want is not None:
         angle = math.acos(min(1.0, abs(float(axis @ want))))
