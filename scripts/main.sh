@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine: set up, then a full text-to-3D trial of a paper shape at the ci
-# preset (plan, place, refine with the packaged grasp model), the oracle sculptor's trial of the same
-# shape, scores of both, and a small report. Re-running resumes: finished trials are kept.
+# preset (plan, place, refine with presses and the packaged grasp model), the oracle sculptor's trial of
+# the same shape (side by side: each trial is one process, the machine has two cores), scores of both,
+# and a small report. Re-running resumes: finished trials are kept.
 #   bash scripts/main.sh [OUT] [PROMPT]      (defaults: runs/main, X)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,8 +24,15 @@ trial() {  # trial DIR SUBCOMMAND ARGS...: run it, resume it if it was cut short
   fi
 }
 
+trial "$out/oracle" oracle --prompt "$prompt" --preset ci --seed 0 >"$out/oracle.log" 2>&1 &
+oracle_pid=$!
 trial "$out/pipeline" run --prompt "$prompt" --preset ci --seed 0 --action-model "$model"
-trial "$out/oracle" oracle --prompt "$prompt" --preset ci --seed 0
+if ! wait "$oracle_pid"; then
+  echo "the oracle trial failed; its output:" >&2
+  cat "$out/oracle.log" >&2
+  exit 1
+fi
+tail -n 1 "$out/oracle.log"
 "$S" score "$out/pipeline" "$out/oracle"
 "$S" report --scores "$out/pipeline" "$out/oracle" --out "$out/report" --force \
   --title "claysculpt main job: '$prompt', pipeline and oracle (ci preset)"

@@ -205,3 +205,17 @@ def test_ray_executor_without_ray_is_a_clear_error(tmp_path, capsys):
     assert main(["train", "collect", "--out", str(tmp_path), "--n", "2", "--executor", "ray", "--quiet"]) == 2
     assert "pip install 'claysculpt[ray]'" in capsys.readouterr().err
     assert main(["train", "collect", "--out", str(tmp_path), "--part", "x", "--quiet"]) == 2
+
+
+def test_an_episode_can_press_the_shape_before_its_grasps():
+    """presses_per_shape: the built shape is pressed first (lower, as the pipeline's refinement leaves it),
+    then grasped; the episode's tuples start from the pressed clay."""
+    cfg = gd.CollectConfig(preset="ci", n=2, grasps_per_shape=1, template_fraction=0.0, random_cells=(3, 3),
+                           presses_per_shape=2, press_fraction=(0.5, 0.6))
+    plain = gd.collect_episode(gd.CollectConfig(**{**cfg.__dict__, "presses_per_shape": 0}), 0)
+    pressed = gd.collect_episode(cfg, 0)
+    assert pressed["state_clusters"].shape == plain["state_clusters"].shape
+    height = lambda ep: float(np.asarray(ep["state_clusters"][0], np.float32)[..., 2].mean())  # noqa: E731
+    assert height(pressed) < height(plain) - 0.001  # the same balls, pressed: lower on average
+    with pytest.raises(InputError, match="press_fraction"):
+        gd.CollectConfig(presses_per_shape=1, press_fraction=(0.9, 0.5)).validate()

@@ -22,8 +22,8 @@ from pipeline.trial import TrialReader
 from pipeline.world.base import WORLDS, Grasp, Press
 
 SAMPLE = str(Path(__file__).parent / "data" / "action_sample")
-THIN = json.dumps({"done": False, "reason": "scripted: thin the bottom cluster across x",
-                   "modifications": [{"cluster": 0, "function": "thin", "direction": [0, 1, 0], "weight": 0.5}]})
+THIN = json.dumps({"done": False, "reason": "scripted: thin the bottom cluster across the line (along y)",
+                   "modifications": [{"cluster": 0, "function": "thin", "direction": [1, 0, 0], "weight": 0.5}]})
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +104,13 @@ def test_grasp_check_accepts_a_squeeze_that_makes_the_change():
     assert "wider than the cluster" in check_grasp(Grasp(0.0, 0.0, 0.0101, 0.0, 0.03), state, goal)
     # off-centre along the closing axis: one fingertip would push the ball aside, not squeeze it
     assert "one fingertip closes outside" in check_grasp(Grasp(0.007, 0.0, 0.0101, 0.0, 0.012), state, goal)
+    assert "under 60% of the sub-goal" in check_grasp(Grasp(0.0, 0.0, 0.0101, 0.0, 0.005), state, goal)
+    # with the clay around it: a neighbour touching along the closing axis would be squeezed too
+    neighbour = _ball_cluster(rng, centre=(0.017, 0.0))
+    clay = np.concatenate([state, neighbour])
+    assert "would move the clay around it" in check_grasp(Grasp(0.0, 0.0, 0.008, 0.1, 0.012), state, goal, clay=clay)
+    alone = np.concatenate([state, _ball_cluster(rng, centre=(0.0, 0.04))])  # a neighbour off the closing axis
+    assert check_grasp(Grasp(0.0, 0.0, 0.008, 0.1, 0.012), state, goal, clay=alone) is None
     flat = state.copy()
     flat[:, 2] = 0.5 * flat[:, 2]  # flatten changes no horizontal spread: no direction to check
     assert narrowing_direction(state, flat) is None
@@ -148,9 +155,9 @@ def _predictor(monkeypatch, grasp_of):
 def test_a_grasp_that_cannot_make_the_change_is_not_executed_and_the_reasoner_is_told(
         tmp_path, monkeypatch, checkpoint):
     made = _scripted(monkeypatch, THIN)
-    # the model's grasp closes across y, where the sub-goal narrows the cluster along x
-    _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, math.pi / 2 - 0.01,
-                                            0.01))
+    # the model's grasp closes along x, where the sub-goal narrows the cluster along y
+    _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, 0.01,
+                                            0.8 * float(np.ptp(c[:, 0]))))
     meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
     assert meta["status"] == "done"
     r = TrialReader(tmp_path / "t")
@@ -161,13 +168,14 @@ def test_a_grasp_that_cannot_make_the_change_is_not_executed_and_the_reasoner_is
     assert done["outcome"] == "done" and "cannot make any of the 3" in done["reason"]
     payloads = [q.payload["unavailable"] for q in made[0].requests]
     assert payloads[0] == [] and len(payloads[1]) == 1 and payloads[1][0]["function"] == "thin"
+    assert payloads[1][0]["direction"] == [1.0, 0.0, 0.0]
     assert "the robot cannot make them" in made[0].requests[1].prompt
 
 
 def test_a_grasp_that_makes_the_change_is_executed(tmp_path, monkeypatch, checkpoint):
     _scripted(monkeypatch, THIN)
-    _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, 0.0,
-                                            0.8 * float(np.ptp(c[:, 0]))))
+    _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, math.pi / 2 - 0.01,
+                                            0.8 * float(np.ptp(c[:, 1]))))
     meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
     assert meta["status"] == "done"
     last = TrialReader(tmp_path / "t").steps()[-1]

@@ -58,8 +58,10 @@ def test_flat_shapes_come_down_and_tall_ones_keep_their_height(goals):
         assert goals[name].cloud[:, 2].max() < 0.8 * ball_top  # lower than the balls: a press reaches it
     for name in ("flower", "airplane"):  # flat, but for the flower's raised centre and the airplane's fin
         assert np.median(goals[name].cloud[:, 2]) < 0.5 * ball_top
-    for name in ("column", "chair", "pottery"):
-        assert goals[name].cloud[:, 2].max() > 3.5 * CELL_SIZE  # still as tall as its stacked balls
+    for name in ("column", "chair", "pottery"):  # tall shapes keep their proportions (isotropic scale)
+        m = goals[name].made
+        assert m["scale_z"] == pytest.approx(m["scale_xy"], abs=0.05), name
+        assert goals[name].cloud[:, 2].max() > 0.75 * 4 * CELL_SIZE  # most of its four stacked layers
 
 
 def test_goal_is_deterministic_and_recorded(goals):

@@ -150,3 +150,25 @@ def test_rating_request_and_rule_rating(rule):
     assert 1 <= bad < good <= 5
     with pytest.raises(ValueError):
         rating_request("X", np.zeros((10, 50)))
+
+
+@pytest.mark.parametrize("mod", [
+    {"cluster": 0, "function": "flatten", "direction": [0, 0, -1], "weight": 0.5},
+    {"cluster": 0, "function": "thin", "direction": [1, 0, 0], "weight": 1.0},
+    {"cluster": 0, "function": "shorten", "direction": [0, 1, 0], "weight": 0.5},
+    {"cluster": 0, "function": "shorten", "direction": [0, 0, 1], "weight": 0.5},
+    {"cluster": 0, "function": "lengthen", "direction": [1, 0, 0], "weight": 0.5},
+    {"cluster": 0, "function": "lengthen", "direction": [0, 0, 1], "weight": 1.0},
+], ids=lambda m: f"{m['function']}-{m['direction']}")
+def test_expected_effect_keeps_the_clays_volume(mod):
+    """What the reasoner expects of a modification keeps the box the clay fills: product of the extents
+    (heights above the floor), within sampling."""
+    from pipeline.geometry.modify import Modification
+    from pipeline.subgoal.search import expected_effect
+
+    rng = np.random.default_rng(0)
+    box = rng.uniform([-0.01, -0.006, 0.0], [0.01, 0.006, 0.012], size=(4000, 3))
+    after = expected_effect(box, Modification.from_dict(mod))
+    vol = lambda p: float(np.prod(np.ptp(p, axis=0)))  # noqa: E731
+    assert vol(after) == pytest.approx(vol(box), rel=0.02)
+    assert after[:, 2].min() == pytest.approx(box[:, 2].min())  # it rests where it rested

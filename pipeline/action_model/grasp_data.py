@@ -1,7 +1,8 @@
 """The grasp dataset: (state, action, next state) tuples from grasps executed in the clay world.
 
 Each *episode* builds one clay shape in a fresh world -- a planner template (``pipeline.prior``) or
-a random supported stack of cells -- and then executes ``grasps_per_shape`` grasps in turn, each
+a random supported stack of cells --, optionally presses it (``presses_per_shape``, as the pipeline's
+refinement does first), and then executes ``grasps_per_shape`` grasps in turn, each
 aimed at the clay: a random cluster, its centroid plus Gaussian noise, rz uniform in
 [-rz_limit, rz_limit] * pi/2, and d a random fraction of the clay's local width along the closing
 axis (so the fingers always squeeze). Before and after each grasp the world is observed and
@@ -51,6 +52,10 @@ class CollectConfig:
     world: str = "sim"  # the clay world by registry name (pipeline.world.WORLDS)
     n: int = 1000  # tuples wanted (episodes = ceil(n / grasps_per_shape))
     grasps_per_shape: int = 4  # grasps executed in turn on each built shape, one tuple each
+    # presses before the grasps (where the world can press), as the pipeline's refinement presses first:
+    # each at a random cluster's centroid, pads turned at random, down to press_fraction of its local top
+    presses_per_shape: int = 0
+    press_fraction: tuple[float, float] = (0.5, 0.9)
     template_fraction: float = 0.4  # share of episodes that start from a prior template
     random_cells: tuple[int, int] = (6, 16)  # balls in a random stack (inclusive range)
     aim_noise: float = 0.003  # metres, std of the grasp point around the cluster centroid
@@ -72,6 +77,9 @@ class CollectConfig:
         if not 0 < self.d_fraction[0] <= self.d_fraction[1] <= 1.0:
             raise InputError("d_fraction must satisfy 0 < lo <= hi <= 1", field="d_fraction",
                              value=list(self.d_fraction))
+        if self.presses_per_shape < 0 or not 0 < self.press_fraction[0] <= self.press_fraction[1] < 1.0:
+            raise InputError("presses_per_shape must be >= 0 and 0 < press_fraction lo <= hi < 1",
+                             field="press_fraction", value=[self.presses_per_shape, *self.press_fraction])
         if not 0 < self.rz_limit <= 1.0:
             raise InputError("rz_limit must be in (0, 1]", field="rz_limit", value=self.rz_limit)
         if not 0 <= self.val_fraction + self.test_fraction < 1:
@@ -271,6 +279,24 @@ def match_cluster(centroids: np.ndarray, point: np.ndarray) -> int:
     return int(np.argmin(((np.asarray(centroids) - np.asarray(point)) ** 2).sum(1)))
 
 
+def press_shape(world, cfg: CollectConfig, rng: np.random.Generator) -> None:
+    """``cfg.presses_per_shape`` presses on the built shape: each at a random ball's rest centre (of the
+    world's placement record), pads turned at random, down to ``press_fraction`` of the clay's top there."""
+    from pipeline.world.base import PRESS_BOUNDS, Press
+
+    balls = [b["rest_centre"] for b in getattr(world, "balls", [])]
+    if not balls:
+        return
+    parts = np.asarray(world.particles(), np.float64)
+    for _ in range(cfg.presses_per_shape):
+        x, y, _z = balls[int(rng.integers(len(balls)))]
+        near = np.hypot(parts[:, 0] - x, parts[:, 1] - y) < 0.0075
+        top = float(parts[near, 2].max()) if near.any() else 0.015
+        z = float(np.clip(rng.uniform(*cfg.press_fraction) * top, *PRESS_BOUNDS["z"]))
+        world.press(Press(float(x), float(y), z, wrap_rz(float(rng.uniform(-math.pi / 2, math.pi / 2)))))
+        parts = np.asarray(world.particles(), np.float64)
+
+
 def collect_episode(cfg: CollectConfig, episode: int) -> dict:
     """Build the episode's shape and execute its grasps; returns the shard's arrays (see module doc)."""
     shape_id, occ = episode_shape(cfg, episode)
@@ -279,6 +305,8 @@ def collect_episode(cfg: CollectConfig, episode: int) -> dict:
                        world=cfg.world)
     limits = world_limits(world)
     build_shape(world, occ)
+    if cfg.presses_per_shape and getattr(world, "can_press", False):
+        press_shape(world, cfg, rng)
     per = perceive_clusters(world, seed=int(rng.integers(2 ** 31)))
     states, nexts, actions, selected, next_sel, contact, refused = [], [], [], [], [], [], 0
     for _ in range(cfg.grasps_per_shape):

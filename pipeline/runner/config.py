@@ -20,7 +20,7 @@ class TrialConfig:
     prior: str = "templates"  # text-to-shape prior: templates or point_e
     action_model: str | None = None  # checkpoint of the grasp model (sculpt train actions); pipeline only
     goal_file: str | None = None  # a user's goal cloud (.ply/.npy/.npz) for goal.ply instead of the smooth goal
-    max_refine_steps: int = 12  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
+    max_refine_steps: int = 24  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
     max_failed_subgoals: int = 2  # sub-goal requests that fail every retry before the trial fails
     render_cameras: tuple = ("top", "iso")  # views written at every step (224 px) and at the end
     final_px: tuple = (224, 512)  # image sizes of the final views (CLIP, raters)

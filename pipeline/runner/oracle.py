@@ -37,6 +37,7 @@ GOAL_MARGIN = 0.97  # the goal is "narrower" where its width is under this share
 PRESS_TURNS = 4  # pad rotations tried at each centre: every 45 degrees
 HEIGHT_BIN = 0.0025  # m, x-y bins of the goal's height map
 PRESS_EXCESS_MIN = 0.001  # m: a press is tried where clay stands at least this far above the goal's top
+PROTECT = 0.003  # m: where the goal under the pad is taller than its median top by more, press to its highest
 
 
 def _subsample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -262,8 +263,9 @@ def goal_tops(goal: np.ndarray) -> dict[tuple[int, int], float]:
 
 def press_to_goal(particles: np.ndarray, tops: dict, x: float, y: float, rz: float, cfg) -> tuple[Press, float] | None:
     """The press at (x, y) with pads turned by ``rz`` that brings the clay under the pad down to the goal's
-    top (the highest of the goal's height map ``tops`` over the footprint's clay bins: a pad that also
-    covers a part the goal wants taller, a chair's back beside its seat, must not crush it), and its rank:
+    top (the median of the goal's height map ``tops`` over the footprint's clay bins; the highest where
+    that is more than PROTECT above the median: a pad that also covers a part the goal wants taller, a
+    chair's back beside its seat, must not crush it), and its rank:
     the clay above that height (sum of the particles' excess heights, times the share of those bins the
     goal covers). None where no clay is under the pad, the goal has nothing under it, or nothing stands
     above."""
@@ -280,7 +282,8 @@ def press_to_goal(particles: np.ndarray, tops: dict, x: float, y: float, rz: flo
     goal_z = [tops[b] for b in bins if b in tops]
     if not goal_z:
         return None
-    z = float(np.clip(max(goal_z), lo["z"], hi["z"]))
+    top = float(np.median(goal_z)) if max(goal_z) - float(np.median(goal_z)) <= PROTECT else max(goal_z)
+    z = float(np.clip(top, lo["z"], hi["z"]))
     excess = np.clip(particles[under, 2] - z, 0.0, None)
     if excess.max() < PRESS_EXCESS_MIN:
         return None

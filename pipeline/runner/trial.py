@@ -268,7 +268,10 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
     trial_goal(cfg, writer, plan["cells"])  # for evaluation only: the reasoner never sees it
     rec = coarse_stage(cfg, writer, timings, plan["cells"], on_step)
     limits = world_limits(rec.world)
+    gripper_cfg = getattr(getattr(rec.world, "config", None), "gripper", None)
+    plate = (gripper_cfg.plate_width, gripper_cfg.plate_height) if gripper_cfg is not None else (0.02, 0.02)
     predictor = None
+    clay = None
 
     def grasp_model():
         nonlocal predictor
@@ -287,14 +290,16 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
             return press_for_flatten(clusters, goal, c), {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}
         with timings.stage("action_model"):
             grasp = clamp_grasp(grasp_model().predict_grasp(clusters, goal, c), limits)[0]
-        why = check_grasp(grasp, clusters[c], goal[c])
+        why = check_grasp(grasp, clusters[c], goal[c], clay=clay, plate=plate)
         if why is not None:
             return None, {"grasp": grasp.to_dict(), "reason": why}
         return grasp, {"chosen_by": "action model (checked: pipeline.subgoal.grasp_check)"}
 
     def decide(it: int, obs) -> Decision:
+        nonlocal clay
         per = obs.perceived
         clusters = np.asarray(per.clusters)
+        clay = np.asarray(per.clay)
         unavailable: list[dict] = []
         rejected: list[dict] = []
         for _ in range(MAX_SUBGOAL_ASKS):

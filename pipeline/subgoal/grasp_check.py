@@ -7,6 +7,12 @@ its cluster (state S, sub-goal G, both (P, 3) metres):
 - contact: both fingertips close on the cluster: along the closing axis, the cluster reaches past
   each fingertip's final position (d/2 either side of the midpoint), so the grasp squeezes it rather
   than pushing it aside with one fingertip;
+- extent: the fingertips close to no less than MIN_D_SHARE of the sub-goal cluster's extent along the
+  closing axis (the sub-goal asks for that width, not a pinch through it);
+- isolation (with the whole clay): the clay the fingertip plates sweep (the run through the grasp
+  point along the closing axis, within half a plate width across it and half a plate height about z)
+  is no wider than the cluster by more than ISOLATION_MARGIN, so the squeeze acts on the sub-goal's
+  cluster and not on the clay around it (a chair's whole seat, a column's other arm);
 - direction: a squeeze narrows clay along its closing axis, so the closing axis must lie within
   MAX_ANGLE of the horizontal direction the sub-goal narrows the cluster most: the eigenvector of the
   smallest eigenvalue of cov_xy(G) - cov_xy(S) (thin across a direction, shorten along it and
@@ -25,6 +31,10 @@ from pipeline.world.base import Grasp
 
 REACH_MARGIN = 0.002  # m
 MAX_ANGLE = math.radians(30.0)
+MIN_D_SHARE = 0.6
+ISOLATION_MARGIN = 0.006  # m
+PLATE = (0.02, 0.02)  # m, fingertip plate width and height (the simulator's; a robot passes its own)
+RUN_GAP = 0.003  # m: gaps in the swept clay wider than this end its run (another part of the shape)
 ISOTROPIC = 0.25  # eigenvalue gap under this share of the largest |eigenvalue|: no preferred direction
 
 
@@ -41,9 +51,28 @@ def narrowing_direction(state: np.ndarray, goal: np.ndarray) -> np.ndarray | Non
     return v[:, 0]
 
 
-def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray) -> str | None:
+def swept_run(clay: np.ndarray, grasp: Grasp, plate: tuple[float, float] = PLATE) -> tuple[float, float] | None:
+    """The contiguous run (start, end), m along the closing axis from the grasp point, of the clay (M, 3)
+    in the slab the fingertip plates sweep; None when no clay is in it near the grasp point."""
+    axis = np.array([math.cos(grasp.rz), math.sin(grasp.rz), 0.0])
+    across = np.array([-axis[1], axis[0], 0.0])
+    rel = np.asarray(clay, np.float64) - np.array([grasp.x, grasp.y, grasp.z])
+    t = np.sort(rel[(np.abs(rel @ across) < plate[0] / 2) & (np.abs(rel[:, 2]) < plate[1] / 2)] @ axis)
+    if len(t) == 0:
+        return None
+    i = int(np.argmin(np.abs(t)))
+    lo = hi = i
+    while lo > 0 and t[lo] - t[lo - 1] < RUN_GAP:
+        lo -= 1
+    while hi < len(t) - 1 and t[hi + 1] - t[hi] < RUN_GAP:
+        hi += 1
+    return float(t[lo]), float(t[hi])
+
+
+def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray, clay: np.ndarray | None = None,
+                plate: tuple[float, float] = PLATE) -> str | None:
     """None when ``grasp`` can make the change from cluster ``state`` to ``goal`` (module docstring), else
-    the reason it cannot, in one line."""
+    the reason it cannot, in one line. ``clay``: all the clay's points (M, 3), for the isolation check."""
     s = np.asarray(state, np.float64)
     centre = s[:, :2].mean(0)
     radius = float(np.hypot(*(s[:, :2] - centre).T).max())
@@ -59,10 +88,19 @@ def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray) -> str | None
     if t.min() > -grasp.d / 2 or t.max() < grasp.d / 2:
         return (f"one fingertip closes outside the cluster (it spans {t.min() * 1000:.1f} to {t.max() * 1000:.1f} mm "
                 f"about the grasp point along the closing axis, the fingertips stop at +-{grasp.d * 500:.1f} mm)")
+    goal_extent = float(np.ptp(np.asarray(goal, np.float64)[:, :2] @ axis))
+    if grasp.d < MIN_D_SHARE * goal_extent:
+        return (f"the fingertips close to {grasp.d * 1000:.1f} mm, under {MIN_D_SHARE:.0%} of the sub-goal's "
+                f"{goal_extent * 1000:.1f} mm along the closing axis")
     want = narrowing_direction(s, goal)
     if want is not None:
         angle = math.acos(min(1.0, abs(float(axis @ want))))
         if angle > MAX_ANGLE:
             return (f"the closing axis is {math.degrees(angle):.0f} degrees from the direction the sub-goal "
                     f"narrows the cluster (at most {math.degrees(MAX_ANGLE):.0f})")
+    if clay is not None:
+        run = swept_run(clay, grasp, plate)
+        if run is not None and (run[1] - run[0]) > float(np.ptp(t)) + ISOLATION_MARGIN:
+            return (f"the plates would sweep {(run[1] - run[0]) * 1000:.1f} mm of clay along the closing axis, "
+                    f"the cluster is {float(np.ptp(t)) * 1000:.1f} mm: the squeeze would move the clay around it")
     return None

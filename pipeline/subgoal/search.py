@@ -24,7 +24,7 @@ AXES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 DIAGONALS = ((0.7071067811865476, 0.7071067811865476, 0.0), (0.7071067811865476, -0.7071067811865476, 0.0))
 CANDIDATE_DIRECTIONS = {
     "lengthen": AXES,
-    "shorten": AXES,
+    "shorten": AXES[:2],  # lowering is flatten's (a press); a vertical shorten would ask a grasp for it
     "thin": AXES[:2] + DIAGONALS,  # diagonal bars (the X) thin across a diagonal
     "flatten": ((0.0, 0.0, -1.0),),
 }
@@ -45,10 +45,13 @@ def expected_effect(cluster: np.ndarray, mod: Modification) -> np.ndarray:
     leaves alone scaled so that the volume stays (offsets from the centroid; heights above the cluster's
     floor). flatten by h1/h0: x-y by sqrt(h0/h1); thin by s across a direction: heights by 1/s; shorten
     by s along a horizontal u: heights by 1/s, along z: x-y by 1/sqrt(s); lengthen by g along a
-    horizontal u: the horizontal perpendicular by 1/g, along z: x-y by 1/sqrt(g)."""
+    horizontal u: the horizontal perpendicular by 1/g, along z: x-y by 1/sqrt(g). The cluster keeps
+    resting on its floor."""
     from pipeline.geometry.modify import GROW, SHRINK
 
+    floor0 = float(np.asarray(cluster)[:, 2].min())
     out = apply_modification(cluster[None], Modification(0, mod.function, mod.direction, mod.weight))[0]
+    out[:, 2] += floor0 - out[:, 2].min()  # clay rests where it rested (a vertical change about the centroid)
     w = float(mod.weight)
     d = np.asarray(mod.direction, dtype=np.float64)
     d = d / max(float(np.linalg.norm(d)), 1e-12)

@@ -1,0 +1,69 @@
+"""`sculpt bench shapes`: its summary figures from per-trial rows, its options, and its JSON line."""
+
+import json
+
+import numpy as np
+import pytest
+
+from bench.bench_shapes import SHAPES, summarize_rows
+from bench.harness import BenchResult
+from pipeline.cli.main import main
+
+
+def _row(shape, source, seed, placed, final, pieces=1):
+    return {"shape": shape, "source": source, "seed": seed, "placed_mm": placed, "final_mm": final,
+            "gain_pct": 100 * (1 - final / placed), "pieces_n": pieces, "actions_n": 3, "trial_s": 1.0}
+
+
+def test_summary_counts_improved_shapes_per_seed_and_takes_medians():
+    rows = []
+    for i, shape in enumerate(SHAPES):
+        for seed in (0, 1):
+            # oracle: every shape 30% closer; pipeline: the first five shapes 10% closer at seed 0,
+            # the first three at seed 1, the others 2% (under the 5% that counts)
+            rows.append(_row(shape, "oracle", seed, 5.0, 3.5, pieces=1 if shape != "X" or seed == 0 else 3))
+            better = i < (5 if seed == 0 else 3)
+            rows.append(_row(shape, "pipeline", seed, 5.0, 4.5 if better else 4.9))
+    out = summarize_rows(rows, [0, 1])
+    assert out["oracle_improved_n"] == 8 and out["pipeline_improved_n"] == 4.0  # (5 + 3) / 2
+    assert out["oracle_gain_median_pct"] == pytest.approx(30.0)
+    gains = sorted([10.0] * 3 + [6.0] * 2 + [2.0] * 3)  # seed-mean gains per shape
+    assert out["pipeline_gain_median_pct"] == pytest.approx(float(np.median(gains)))
+    assert out["x_pieces_oracle_n"] == 2.0 and out["x_pieces_pipeline_n"] == 1.0
+    ratios = sorted([4.5 / 3.5] * 3 + [4.7 / 3.5] * 2 + [4.9 / 3.5] * 3)
+    assert out["pipeline_to_oracle_final_pct"] == pytest.approx(100 * float(np.median(ratios)))
+
+
+def test_figures_end_with_their_unit():
+    res = BenchResult("shapes", "ci")
+    for name in ("x_oracle_pieces_n", "oracle_gain_median_pct", "x_oracle_final_mm"):
+        res.add(name, 1.0)
+    with pytest.raises(ValueError, match="must end with a unit"):
+        res.add("x_oracle_pieces", 1.0)
+    line = json.loads(res.json_line())
+    assert line["bench"] == "shapes" and line["figures"]["x_oracle_pieces_n"]["median"] == 1.0
+
+
+def test_bench_options_belong_to_the_benchmarks_that_take_them(capsys):
+    assert main(["bench", "world", "--seeds", "0,1"]) == 2
+    err = capsys.readouterr().err
+    assert "--seeds is an option of: shapes" in err and "field 'seeds'" in err
+    assert main(["bench", "shapes", "--seeds", "0-x"]) == 2
+    assert "field 'seeds'" in capsys.readouterr().err
+    assert main(["bench", "shapes", "--workers", "0"]) == 2
+
+
+@pytest.mark.slow
+def test_bench_shapes_runs_one_shape_end_to_end(tmp_path):
+    """The whole bench on 'line' at ci: both sculptors, measured on replayed particles (a few minutes)."""
+    from bench.bench_shapes import run
+
+    res = run(preset="ci", seeds=[0], work=tmp_path / "work", workers=1, shapes=("line",))
+    figs = res.to_json()["figures"]
+    for source in ("pipeline", "oracle"):
+        assert figs[f"line_{source}_pieces_n"]["median"] == 1
+        assert 0 < figs[f"line_{source}_final_mm"]["median"] < 10
+        assert f"{source}_improved_n" in figs and f"{source}_trial_s" in figs
+    # a second run reuses the finished trials (resumable work folder)
+    again = run(preset="ci", seeds=[0], work=tmp_path / "work", workers=1, shapes=("line",))
+    assert again.to_json()["figures"]["line_oracle_final_mm"] == figs["line_oracle_final_mm"]
