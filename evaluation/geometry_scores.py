@@ -1,7 +1,8 @@
 """Shape distances of a trial's final cloud to its goal, where a goal is known.
 
 The goal is, in order: trial.json's ``goal`` (a cloud file inside the trial, .ply or .npy/.npz with
-key 'points'); or, for 'oracle' and 'template' trials, the shape prior's cloud for the trial's shape
+key 'points': the goal.ply every pipeline and oracle trial writes, pipeline.prior.goal); or, for
+'oracle' and 'template' trials made before goal.ply, the shape prior's cloud for the trial's shape
 (``pipeline.prior.shape_prior(shape, name=cfg.prior).cloud``). The distances are
 pipeline.geometry.distances': Chamfer (CD, the sum of both directed mean nearest distances), Earth
 Mover's (EMD, exact assignment), Hausdorff (HD) and voxel IoU, all in metres, on both clouds

@@ -16,3 +16,56 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="session")
+def checkpoint(tmp_path_factory) -> str:
+    """A tiny grasp-model checkpoint trained on the committed sample (tests/data/action_sample, debug
+    scale, random quality), for trials whose refinement may need a grasp model."""
+    from pathlib import Path
+
+    import torch
+
+    from pipeline.action_model.train import ActionConfig, train_actions
+
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("ckpt") / "run"
+    sample = str(Path(__file__).parent / "data" / "action_sample")
+    return str(train_actions(ActionConfig(data=sample, mode="end_to_end", pretrained=""), out, debug=True,
+                             progress=False))
+
+
+@pytest.fixture
+def script_subgoals(monkeypatch):
+    """Install a trial reasoner that plans by the rules and answers the sub-goal role with a fixed reply
+    (None: a backend failure); ``install(reply, retries=2)`` returns the list of reasoners made, each
+    keeping the sub-goal requests it was sent (``.requests``)."""
+    from pipeline.llm.base import BackendError
+    from pipeline.llm.rule import RuleReasoner
+    from pipeline.runner import trial as trial_mod
+
+    class ScriptedSubgoals(RuleReasoner):
+        def __init__(self, reply, **kw):
+            super().__init__(**kw)
+            self.reply, self.requests = reply, []
+
+        def _complete(self, messages, request):
+            if request.role != "subgoal":
+                return super()._complete(messages, request)
+            self.requests.append(request)
+            if self.reply is None:
+                raise BackendError("scripted outage: the server does not answer")
+            return self.reply
+
+    made = []
+
+    def install(reply, retries: int = 2) -> list:
+        def make(cfg, writer):
+            made.append(ScriptedSubgoals(reply, prior=cfg.prior, seed=cfg.seed, max_retries=retries,
+                                         cache_dir=str(writer.root / "llm_cache")))
+            return made[-1]
+
+        monkeypatch.setattr(trial_mod, "make_backend_for", make)
+        return made
+
+    return install

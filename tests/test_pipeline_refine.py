@@ -13,7 +13,6 @@ import pytest
 
 from pipeline.cli.main import main
 from pipeline.common.errors import InputError
-from pipeline.llm.rule import RuleReasoner
 from pipeline.runner import TrialConfig
 from pipeline.runner import trial as trial_mod
 from pipeline.runner.trial import Decision, config_of_trial, refine_stage, run_trial
@@ -21,21 +20,8 @@ from pipeline.subgoal.grasp_check import check_grasp, narrowing_direction
 from pipeline.trial import TrialReader
 from pipeline.world.base import WORLDS, Grasp, Press
 
-SAMPLE = str(Path(__file__).parent / "data" / "action_sample")
 THIN = json.dumps({"done": False, "reason": "scripted: thin the bottom cluster across the line (along y)",
                    "modifications": [{"cluster": 0, "function": "thin", "direction": [1, 0, 0], "weight": 0.5}]})
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory) -> str:
-    import torch
-
-    from pipeline.action_model.train import ActionConfig, train_actions
-
-    torch.set_num_threads(1)
-    out = tmp_path_factory.mktemp("ckpt") / "run"
-    return str(train_actions(ActionConfig(data=SAMPLE, mode="end_to_end", pretrained=""), out, debug=True,
-                             progress=False))
 
 
 def _cfg(checkpoint: str, **kw) -> TrialConfig:
@@ -117,31 +103,6 @@ def test_grasp_check_accepts_a_squeeze_that_makes_the_change():
     assert check_grasp(Grasp(0.0, 0.0, 0.0101, 1.2, 0.012), state, flat) is None
 
 
-class ScriptedSubgoals(RuleReasoner):
-    """The rule reasoner for planning; the sub-goal role answers ``reply`` and keeps every request."""
-
-    def __init__(self, reply: str, **kw):
-        super().__init__(**kw)
-        self.reply, self.requests = reply, []
-
-    def _complete(self, messages, request):
-        if request.role != "subgoal":
-            return super()._complete(messages, request)
-        self.requests.append(request)
-        return self.reply
-
-
-def _scripted(monkeypatch, reply: str) -> list:
-    made = []
-
-    def make(cfg, writer):
-        made.append(ScriptedSubgoals(reply, prior=cfg.prior, seed=cfg.seed, max_retries=0))
-        return made[-1]
-
-    monkeypatch.setattr(trial_mod, "make_backend_for", make)
-    return made
-
-
 def _predictor(monkeypatch, grasp_of):
     from pipeline.action_model import policy
 
@@ -153,8 +114,8 @@ def _predictor(monkeypatch, grasp_of):
 
 
 def test_a_grasp_that_cannot_make_the_change_is_not_executed_and_the_reasoner_is_told(
-        tmp_path, monkeypatch, checkpoint):
-    made = _scripted(monkeypatch, THIN)
+        script_subgoals, tmp_path, monkeypatch, checkpoint):
+    made = script_subgoals(THIN, retries=0)
     # the model's grasp closes along x, where the sub-goal narrows the cluster along y
     _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, 0.01,
                                             0.8 * float(np.ptp(c[:, 0]))))
@@ -172,8 +133,8 @@ def test_a_grasp_that_cannot_make_the_change_is_not_executed_and_the_reasoner_is
     assert "the robot cannot make them" in made[0].requests[1].prompt
 
 
-def test_a_grasp_that_makes_the_change_is_executed(tmp_path, monkeypatch, checkpoint):
-    _scripted(monkeypatch, THIN)
+def test_a_grasp_that_makes_the_change_is_executed(script_subgoals, tmp_path, monkeypatch, checkpoint):
+    script_subgoals(THIN, retries=0)
     _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, math.pi / 2 - 0.01,
                                             0.8 * float(np.ptp(c[:, 1]))))
     meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
@@ -324,3 +285,37 @@ def test_resume_keeps_the_goal_it_wrote(line_trial, tmp_path):
 
         TrialWriter(copy).write_goal(np.zeros((10, 3)), {})
     assert (copy / "goal.ply").read_bytes() == before
+
+
+# --- the geometric grasp rule (the baseline of a learned model) -------------------------------------
+@pytest.mark.parametrize("mod, axis", [
+    ({"function": "thin", "direction": [0, 1, 0], "weight": 0.5}, 0.0),  # narrower along x
+    ({"function": "shorten", "direction": [1, 0, 0], "weight": 0.5}, 0.0),
+    ({"function": "lengthen", "direction": [0, 1, 0], "weight": 0.5}, 0.0),  # longer along y: squeezed along x
+    ({"function": "thin", "direction": [0.7071, 0.7071, 0], "weight": 1.0}, -math.pi / 4),
+])
+def test_grasp_rule_closes_where_the_modification_narrows_the_cluster(mod, axis):
+    from pipeline.geometry.modify import Modification, apply_modification
+    from pipeline.subgoal.grasp_rule import grasp_for
+    from pipeline.subgoal.search import expected_effect
+
+    rng = np.random.default_rng(0)
+    state = _ball_cluster(rng, centre=(0.01, -0.005))
+    m = Modification.from_dict({"cluster": 0, **mod})
+    goal = apply_modification(state[None], m)[0]
+    g = grasp_for(m, state, goal, z_min=0.0101)
+    assert abs(math.remainder(g.rz - axis, math.pi)) < 1e-6
+    assert (g.x, g.y) == pytest.approx(tuple(state[:, :2].mean(0))) and g.z == pytest.approx(0.0101)
+    assert 0.005 <= g.d < float(np.ptp(state[:, :2] @ np.array([math.cos(g.rz), math.sin(g.rz)])))
+    assert check_grasp(g, state, expected_effect(state, m)) is None  # the rule's grasp passes the check
+
+
+def test_pipeline_with_rule_grasps_needs_no_model(tmp_path, script_subgoals):
+    script_subgoals(THIN, retries=0)
+    cfg = _cfg(None, grasps="rule", action_model=None, max_refine_steps=1)
+    meta = run_trial(cfg, tmp_path / "t")
+    assert meta["status"] == "done"
+    last = TrialReader(tmp_path / "t").steps()[-1]
+    assert last.action["kind"] == "grasp" and last.action["chosen_by"].startswith("grasp rule")
+    with pytest.raises(InputError, match="field 'grasps'"):
+        TrialConfig(prompt="X", grasps="guess").validate()

@@ -18,53 +18,14 @@ import numpy as np
 import pytest
 
 from pipeline.cli.main import main
-from pipeline.common.io import read_json, read_jsonl, read_ply
-from pipeline.llm.base import BackendError
-from pipeline.llm.rule import RuleReasoner
+from pipeline.common.io import read_json, read_jsonl
 from pipeline.runner import TrialConfig
-from pipeline.runner import trial as trial_mod
 from pipeline.runner.trial import config_of_trial, run_trial
 from pipeline.trial import TrialReader
 
-SAMPLE = str(Path(__file__).parent / "data" / "action_sample")
 FLATTEN = json.dumps({"done": False, "reason": "scripted: flatten the bottom cluster",
                       "modifications": [{"cluster": 0, "function": "flatten", "direction": [0, 0, 1],
                                          "weight": 0.5}]})
-
-
-class ScriptedSubgoals(RuleReasoner):
-    """The rule reasoner for planning; the sub-goal role answers ``reply`` (or fails when it is None)."""
-
-    def __init__(self, reply: str | None, **kw):
-        super().__init__(**kw)
-        self.reply = reply
-
-    def _complete(self, messages, request):
-        if request.role != "subgoal":
-            return super()._complete(messages, request)
-        if self.reply is None:
-            raise BackendError("scripted outage: the server does not answer")
-        return self.reply
-
-
-def _use_backend(monkeypatch, reply: str | None, retries: int = 2) -> None:
-    def make(cfg, writer):
-        return ScriptedSubgoals(reply, prior=cfg.prior, seed=cfg.seed, max_retries=retries,
-                                cache_dir=str(writer.root / "llm_cache"))
-
-    monkeypatch.setattr(trial_mod, "make_backend_for", make)
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory) -> str:
-    import torch
-
-    from pipeline.action_model.train import ActionConfig, train_actions
-
-    torch.set_num_threads(1)
-    out = tmp_path_factory.mktemp("ckpt") / "run"
-    return str(train_actions(ActionConfig(data=SAMPLE, mode="end_to_end", pretrained=""), out, debug=True,
-                             progress=False))
 
 
 def _pipeline_cfg(checkpoint: str, **kw) -> TrialConfig:
@@ -147,8 +108,8 @@ def _digest(trial: Path) -> dict:
     return out
 
 
-def test_resume_after_kill_mid_refinement_equals_uninterrupted(tmp_path, monkeypatch, checkpoint):
-    _use_backend(monkeypatch, FLATTEN)
+def test_resume_after_kill_mid_refinement_equals_uninterrupted(script_subgoals, tmp_path, checkpoint):
+    script_subgoals(FLATTEN)
     cfg = _pipeline_cfg(checkpoint)
     whole = run_trial(cfg, tmp_path / "whole")
     assert whole["status"] == "done"
@@ -182,8 +143,8 @@ def test_resume_after_kill_mid_refinement_equals_uninterrupted(tmp_path, monkeyp
 
 
 # --- failures are recorded and keep what was written ---------------------------------------------
-def test_llm_failing_every_retry_fails_the_trial_with_steps_intact(tmp_path, monkeypatch, checkpoint):
-    _use_backend(monkeypatch, None, retries=1)
+def test_llm_failing_every_retry_fails_the_trial_with_steps_intact(script_subgoals, tmp_path, checkpoint):
+    script_subgoals(None, retries=1)
     meta = run_trial(_pipeline_cfg(checkpoint, max_failed_subgoals=2), tmp_path / "t")
     assert meta["status"] == "failed"
     assert "sub-goal step failed 2 times" in meta["reason"] and "scripted outage" in meta["reason"]
@@ -218,7 +179,8 @@ def test_replay_backend_without_recordings_fails_at_the_first_subgoal(tmp_path, 
     assert list(cache.iterdir()) == []  # replay never writes the cache it reads
 
 
-def test_diverged_simulation_fails_the_trial_with_steps_intact(tmp_path, monkeypatch, checkpoint):
+def test_diverged_simulation_fails_the_trial_with_steps_intact(script_subgoals, tmp_path, monkeypatch,
+                                                               checkpoint):
     from pipeline.world.mpm import SimulationDiverged
     from pipeline.world.sim import SimWorld
 
@@ -226,7 +188,7 @@ def test_diverged_simulation_fails_the_trial_with_steps_intact(tmp_path, monkeyp
         raise SimulationDiverged("particle velocities exceeded the bound (scripted)")
 
     monkeypatch.setattr(SimWorld, "press", diverge)
-    _use_backend(monkeypatch, FLATTEN)
+    script_subgoals(FLATTEN)
     meta = run_trial(_pipeline_cfg(checkpoint), tmp_path / "t")
     assert meta["status"] == "failed" and meta["reason"].startswith("SimulationDiverged: particle velocities")
     r = TrialReader(tmp_path / "t")

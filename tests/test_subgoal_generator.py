@@ -66,9 +66,12 @@ def test_rule_search_thins_a_diagonal_bar_across_its_diagonal():
     template = bar(0.004)
     template[:, 2] *= 0.0075 / 0.004  # the same clay, thinner: taller by as much (a squeeze keeps the volume)
     res = greedy_modifications(clay, template, max_modifications=1)
-    assert not res.done and res.modifications[0].function == "thin"
-    d = np.asarray(res.modifications[0].direction)
-    assert abs(abs(d[0]) - abs(d[1])) < 1e-9 and d[0] * d[1] > 0  # thinned across the (1, -1) diagonal
+    mod = res.modifications[0]
+    assert not res.done and mod.function in ("thin", "shorten")
+    d = np.asarray(mod.direction)
+    # narrowed along the (1, -1) diagonal: thin across (1, 1), or (the same change) shorten along (1, -1)
+    narrowed = np.array([d[1], -d[0]]) if mod.function == "thin" else d[:2]
+    assert abs(abs(narrowed[0]) - abs(narrowed[1])) < 1e-9 and narrowed[0] * narrowed[1] < 0
     assert res.distances[-1] < res.distances[0]
 
 

@@ -60,6 +60,10 @@ class CollectConfig:
     random_cells: tuple[int, int] = (6, 16)  # balls in a random stack (inclusive range)
     aim_noise: float = 0.003  # metres, std of the grasp point around the cluster centroid
     d_fraction: tuple[float, float] = (0.35, 0.85)  # d as a fraction of the local width
+    # the width d is a fraction of: 'clay' (the clay's local width along the closing axis, as the first
+    # collections) or 'cluster' (the selected cluster's own extent along it: one region's squeeze, what a
+    # sub-goal asks of one cluster)
+    width_of: str = "clay"
     rz_limit: float = 0.8  # rz ~ U(-rz_limit, rz_limit) * pi/2 (keeps clear of the +-pi/2 wrap)
     max_tries: int = 20  # draws per grasp before the step is given up
     held_out: tuple[str, ...] = GOAL_SHAPES  # templates never collected
@@ -80,6 +84,8 @@ class CollectConfig:
         if self.presses_per_shape < 0 or not 0 < self.press_fraction[0] <= self.press_fraction[1] < 1.0:
             raise InputError("presses_per_shape must be >= 0 and 0 < press_fraction lo <= hi < 1",
                              field="press_fraction", value=[self.presses_per_shape, *self.press_fraction])
+        if self.width_of not in ("clay", "cluster"):
+            raise InputError("width_of must be 'clay' or 'cluster'", field="width_of", value=self.width_of)
         if not 0 < self.rz_limit <= 1.0:
             raise InputError("rz_limit must be in (0, 1]", field="rz_limit", value=self.rz_limit)
         if not 0 <= self.val_fraction + self.test_fraction < 1:
@@ -244,7 +250,10 @@ def sample_grasp(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
     centroids = clusters.mean(1)
     target = centroids[k] + rng.normal(0.0, cfg.aim_noise, size=3)
     rz = float(rng.uniform(-cfg.rz_limit, cfg.rz_limit) * math.pi / 2)
-    width = local_width(clay, target, rz)
+    if cfg.width_of == "cluster":
+        width = float(np.ptp(np.asarray(clusters[k], np.float64)[:, :2] @ np.array([math.cos(rz), math.sin(rz)])))
+    else:
+        width = local_width(clay, target, rz)
     d = float(rng.uniform(*cfg.d_fraction)) * width
     lo = {key: b[0] for key, b in ACTION_BOUNDS.items()}
     hi = {key: b[1] for key, b in ACTION_BOUNDS.items()}

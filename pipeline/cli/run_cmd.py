@@ -51,6 +51,9 @@ def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool) -> None:
         p.add_argument("--action-model", metavar="CKPT",
                        help="grasp model checkpoint from `sculpt train actions` (default: $CLAYSCULPT_ACTION_MODEL, "
                             "else the packaged ci-preset model pipeline/action_model/checkpoints/cluster-dm-frozen-ci.pt)")
+        p.add_argument("--grasps", choices=("model", "rule"), default=TrialConfig.grasps,
+                       help="refinement grasps from the action 'model' (default) or the geometric 'rule' "
+                            "(pipeline.subgoal.grasp_rule, the baseline a model is measured against)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,6 +93,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE", help="backend option; repeatable")
     t.add_argument("--action-model", metavar="CKPT", help="pipeline trials: grasp model checkpoint "
                                                           "(default as for `sculpt run`)")
+    t.add_argument("--grasps", choices=("model", "rule"), default=TrialConfig.grasps,
+                   help="pipeline trials: grasps from the action 'model' (default) or the geometric 'rule'")
     t.add_argument("--candidates", type=int, default=TrialConfig.oracle_candidates,
                    help=f"oracle trials: candidate grasps per refinement step (default {TrialConfig.oracle_candidates})")
     t.add_argument("--presses", type=int, default=TrialConfig.oracle_presses,
@@ -117,7 +122,8 @@ def _config_from_args(args: argparse.Namespace):
               world_backend=args.world_backend, goal_file=args.goal)
     if args.source == "pipeline":
         model = args.action_model or (default_action_model() if args.max_refine_steps > 0 else None)
-        kw.update(llm=args.llm, llm_options=dict(parse_override(t) for t in args.llm_option), action_model=model)
+        kw.update(llm=args.llm, llm_options=dict(parse_override(t) for t in args.llm_option), action_model=model,
+                  grasps=args.grasps)
     else:
         kw.update(oracle_candidates=args.candidates, oracle_presses=args.presses)
     return TrialConfig(**kw)
@@ -164,7 +170,7 @@ def _trials(args: argparse.Namespace) -> int:
         specs = grid(args.prompt, parse_seeds(args.seeds), sources)
     workers = args.workers if args.workers is not None else (0 if args.executor == "ray" else 1)
     cfg = BatchConfig(trials=specs, preset=args.preset, world=dict(parse_override(o) for o in args.world),
-                      world_backend=args.world_backend, oracle_presses=args.presses,
+                      world_backend=args.world_backend, oracle_presses=args.presses, grasps=args.grasps,
                       executor=args.executor, workers=workers, trials_per_worker=args.trials_per_worker,
                       address=args.address, llm=args.llm, llm_options=dict(parse_override(o) for o in args.llm_option),
                       prior=args.prior, max_refine_steps=args.max_refine_steps,

@@ -68,6 +68,7 @@ class BatchConfig:
     llm_options: dict = field(default_factory=dict)  # pipeline trials: backend options
     prior: str = "templates"  # text-to-shape prior
     action_model: str | None = None  # pipeline trials: grasp model checkpoint
+    grasps: str = TrialConfig.grasps  # pipeline trials: grasps from the action 'model' or the geometric 'rule'
     max_refine_steps: int = TrialConfig.max_refine_steps  # refinement actions at most, every trial
     oracle_candidates: int = TrialConfig.oracle_candidates  # oracle trials: candidate grasps per refinement step
     oracle_presses: int = TrialConfig.oracle_presses  # oracle trials: candidate presses per refinement step
@@ -81,7 +82,8 @@ class BatchConfig:
                   world_backend=self.world_backend, source=spec.source, prior=self.prior,
                   max_refine_steps=int(self.max_refine_steps))
         if spec.source == "pipeline":
-            kw.update(llm=self.llm, llm_options=dict(self.llm_options), action_model=self.action_model)
+            kw.update(llm=self.llm, llm_options=dict(self.llm_options), action_model=self.action_model,
+                      grasps=self.grasps)
         else:
             kw.update(oracle_candidates=int(self.oracle_candidates), oracle_presses=int(self.oracle_presses))
         return TrialConfig(**kw)

@@ -19,6 +19,7 @@ class TrialConfig:
     llm_options: dict = field(default_factory=dict)  # options of the backend (base_url, model, ...)
     prior: str = "templates"  # text-to-shape prior: templates or point_e
     action_model: str | None = None  # checkpoint of the grasp model (sculpt train actions); pipeline only
+    grasps: str = "model"  # pipeline: grasps from the action 'model', or from the geometric 'rule' (a baseline)
     goal_file: str | None = None  # a user's goal cloud (.ply/.npy/.npz) for goal.ply instead of the smooth goal
     max_refine_steps: int = 24  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
     max_failed_subgoals: int = 2  # sub-goal requests that fail every retry before the trial fails
@@ -75,11 +76,14 @@ class TrialConfig:
             raise InputError("source must be 'pipeline' or 'oracle'", field="source", value=self.source)
         if int(self.max_refine_steps) < 0:
             raise InputError("max_refine_steps must be 0 or more", field="max_refine_steps", value=self.max_refine_steps)
-        if self.source == "pipeline" and self.max_refine_steps > 0 and not self.action_model:
+        if self.grasps not in ("model", "rule"):
+            raise InputError("grasps must be 'model' (the action model) or 'rule' (pipeline.subgoal.grasp_rule)",
+                             field="grasps", value=self.grasps)
+        if self.source == "pipeline" and self.max_refine_steps > 0 and self.grasps == "model" and not self.action_model:
             raise InputError("the pipeline needs an action-model checkpoint for its refinement grasps "
                              "(--action-model PATH from `sculpt train actions`), or --max-refine-steps 0",
                              field="action_model")
-        if self.source == "pipeline" and self.max_refine_steps > 0:
+        if self.source == "pipeline" and self.max_refine_steps > 0 and self.grasps == "model":
             from pathlib import Path
 
             if not Path(self.action_model).is_file():

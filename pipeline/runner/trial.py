@@ -236,8 +236,8 @@ def refine_stage(cfg: TrialConfig, writer: TrialWriter, rec: StepRecorder,
             except InputError as e:  # the world refused the action before moving: nothing happened
                 writer.event("refine", iteration=it, outcome="refused", primitive=record["kind"], reason=str(e))
                 continue
-            after = {k: d.details[k] for k in ("cluster", "cd_to_subgoal_before", "goal_distance_before",
-                                                "goal_distance_expected") if k in d.details}
+            after = {k: d.details[k] for k in ("cluster", "cd_to_subgoal_before", "objective_before",
+                                                "objective_expected") if k in d.details}
             if d.goal_cluster is not None:
                 c = int(d.details["cluster"])
                 mapping = obs.perceived.from_previous  # cluster indices may permute between steps
@@ -258,7 +258,9 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
     from pipeline.geometry.modify import apply_modification
     from pipeline.subgoal import generate_subgoal
     from pipeline.subgoal.grasp_check import check_grasp
+    from pipeline.subgoal.grasp_rule import grasp_for
     from pipeline.subgoal.press_rule import press_for_flatten
+    from pipeline.subgoal.search import expected_effect
     from pipeline.world.limits import clamp_grasp, world_limits
 
     from .goal import trial_goal
@@ -289,11 +291,16 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
         if mod.function == "flatten" and rec.world.can_press:
             return press_for_flatten(clusters, goal, c), {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}
         with timings.stage("action_model"):
-            grasp = clamp_grasp(grasp_model().predict_grasp(clusters, goal, c), limits)[0]
-        why = check_grasp(grasp, clusters[c], goal[c], clay=clay, plate=plate)
+            if cfg.grasps == "rule":
+                grasp, by = grasp_for(mod, clusters[c], goal[c], limits.get("z_min") or 0.0), "grasp rule"
+            else:
+                grasp, by = grasp_model().predict_grasp(clusters, goal, c), "action model"
+            grasp = clamp_grasp(grasp, limits)[0]
+        # checked against what the change asks of the clay (volume kept: a lengthening narrows it across)
+        why = check_grasp(grasp, clusters[c], expected_effect(clusters[c], mod), clay=clay, plate=plate)
         if why is not None:
-            return None, {"grasp": grasp.to_dict(), "reason": why}
-        return grasp, {"chosen_by": "action model (checked: pipeline.subgoal.grasp_check)"}
+            return None, {"grasp": grasp.to_dict(), "chosen_by": by, "reason": why}
+        return grasp, {"chosen_by": f"{by} (checked: pipeline.subgoal.grasp_check)"}
 
     def decide(it: int, obs) -> Decision:
         nonlocal clay

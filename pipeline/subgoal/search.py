@@ -23,8 +23,8 @@ from pipeline.geometry.modify import Modification, apply_modification
 AXES = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 DIAGONALS = ((0.7071067811865476, 0.7071067811865476, 0.0), (0.7071067811865476, -0.7071067811865476, 0.0))
 CANDIDATE_DIRECTIONS = {
-    "lengthen": AXES,
-    "shorten": AXES[:2],  # lowering is flatten's (a press); a vertical shorten would ask a grasp for it
+    "lengthen": AXES + DIAGONALS,  # diagonal bars (the X) lengthen along a diagonal, into the gaps between balls
+    "shorten": AXES[:2] + DIAGONALS,  # lowering is flatten's (a press); a vertical shorten would ask a grasp for it
     "thin": AXES[:2] + DIAGONALS,  # diagonal bars (the X) thin across a diagonal
     "flatten": ((0.0, 0.0, -1.0),),
 }

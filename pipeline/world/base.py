@@ -13,6 +13,7 @@ from __future__ import annotations
 import abc
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -70,25 +71,51 @@ def wrap_rz(rz: float) -> float:
     return (float(rz) + math.pi / 2) % math.pi - math.pi / 2
 
 
+class _Bounded:
+    """validate, as_array and to_dict of an action dataclass from its KEYS and BOUNDS (rz: [lo, hi))."""
+
+    KEYS: ClassVar[tuple[str, ...]] = ()
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = {}
+    WHAT: ClassVar[str] = "action"
+
+    def validate(self):
+        """Raise InputError naming the field if any value is outside BOUNDS or not finite; returns self."""
+        for key in self.KEYS:
+            v = getattr(self, key)
+            lo, hi = self.BOUNDS[key]
+            try:
+                finite = math.isfinite(v)
+            except TypeError:
+                finite = False
+            if not finite:
+                raise InputError(f"{self.WHAT} value is not a finite number", field=key, value=v)
+            upper_ok = v < hi if key == "rz" else v <= hi
+            if not (lo <= v and upper_ok):
+                raise InputError(f"{self.WHAT} {key}={v:.4f} is outside [{lo:.4f}, {hi:.4f}]", field=key)
+        return self
+
+    def as_array(self) -> np.ndarray:
+        """Its values in physical units, in KEYS order: (len(KEYS),) float64."""
+        return np.array([getattr(self, k) for k in self.KEYS], dtype=np.float64)
+
+    def to_dict(self) -> dict:
+        return {k: float(getattr(self, k)) for k in self.KEYS}
+
+
 @dataclass(frozen=True)
-class Grasp:
+class Grasp(_Bounded):
     """A parallel-gripper grasp: fingertip midpoint (x, y, z) in metres, rotation ``rz`` of the closing
     axis about +z in [-pi/2, pi/2), fingertip distance ``d`` at closure in [0.005, 0.05] m."""
+
+    KEYS: ClassVar[tuple[str, ...]] = ACTION_KEYS
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = ACTION_BOUNDS
+    WHAT: ClassVar[str] = "grasp"
 
     x: float
     y: float
     z: float
     rz: float
     d: float
-
-    def validate(self) -> "Grasp":
-        """Raise InputError naming the field if any value is outside ACTION_BOUNDS or not finite."""
-        _check_bounds(self, ACTION_KEYS, ACTION_BOUNDS, "grasp")
-        return self
-
-    def as_array(self) -> np.ndarray:
-        """(5,) float64 in physical units, ordered x, y, z, rz, d."""
-        return np.array([self.x, self.y, self.z, self.rz, self.d], dtype=np.float64)
 
     def normalized(self) -> np.ndarray:
         """(5,) float32 in [-1, 1] per dimension, by ACTION_BOUNDS."""
@@ -106,44 +133,21 @@ class Grasp:
         phys[3] = wrap_rz(phys[3])
         return cls.from_array(phys)
 
-    def to_dict(self) -> dict:
-        return {k: float(getattr(self, k)) for k in ACTION_KEYS}
-
-
-def _check_bounds(obj, keys: tuple[str, ...], bounds: dict[str, tuple[float, float]], what: str) -> None:
-    """InputError naming the field when a value of ``obj`` is not finite or outside ``bounds`` (rz: [lo, hi))."""
-    for key in keys:
-        v = getattr(obj, key)
-        lo, hi = bounds[key]
-        if not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise InputError(f"{what} value is not a finite number", field=key, value=v)
-        upper_ok = v < hi if key == "rz" else v <= hi
-        if not (lo <= v and upper_ok):
-            raise InputError(f"{what} {key}={v:.4f} is outside [{lo:.4f}, {hi:.4f}]", field=key)
-
 
 @dataclass(frozen=True)
-class Press:
+class Press(_Bounded):
     """A press with the gripper's fingers closed: the pads, turned by ``rz`` about +z (the closing axis is
     (cos rz, sin rz, 0)), descend vertically at (x, y) until their lower face is at height ``z`` (m,
     >= 3 mm), hold, and lift. It makes clay lower and wider where a grasp makes it narrower and taller."""
+
+    KEYS: ClassVar[tuple[str, ...]] = PRESS_KEYS
+    BOUNDS: ClassVar[dict[str, tuple[float, float]]] = PRESS_BOUNDS
+    WHAT: ClassVar[str] = "press"
 
     x: float
     y: float
     z: float
     rz: float
-
-    def validate(self) -> "Press":
-        """Raise InputError naming the field if any value is outside PRESS_BOUNDS or not finite."""
-        _check_bounds(self, PRESS_KEYS, PRESS_BOUNDS, "press")
-        return self
-
-    def as_array(self) -> np.ndarray:
-        """(4,) float64 in physical units, ordered x, y, z, rz."""
-        return np.array([self.x, self.y, self.z, self.rz], dtype=np.float64)
-
-    def to_dict(self) -> dict:
-        return {k: float(getattr(self, k)) for k in PRESS_KEYS}
 
 
 def action_bounds_arrays() -> tuple[np.ndarray, np.ndarray]:
