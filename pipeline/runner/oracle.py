@@ -103,24 +103,13 @@ def run_interval(points: np.ndarray, point: np.ndarray, rz: float, spacing: floa
 
     Unlike grasp_data.local_width, other parts of the shape further along the axis do not count: the
     far bar of an X is not between the fingertips."""
-    u = np.array([math.cos(rz), math.sin(rz), 0.0])
-    v = np.array([-u[1], u[0], 0.0])
-    rel = np.asarray(points, np.float64) - point
+    from pipeline.geometry.runs import axis_run
+
     # a band wide enough to hold points of an irregular sample (clay particles), gaps a sample can have
     band, gap = max(0.75 * math.sqrt(2.0) * spacing, MIN_BAND), max(1.6 * spacing, MIN_GAP)
     bv, bz = slab if slab is not None else (band, band)
-    t = np.sort(rel[(np.abs(rel @ v) < bv) & (np.abs(rel[:, 2]) < bz)] @ u)
-    if len(t) == 0:
-        return None
-    i = int(np.argmin(np.abs(t)))
-    if abs(t[i]) > gap:
-        return None
-    lo = hi = i
-    while lo > 0 and t[lo] - t[lo - 1] < gap:
-        lo -= 1
-    while hi < len(t) - 1 and t[hi + 1] - t[hi] < gap:
-        hi += 1
-    return float(t[lo]) - spacing / 2, float(t[hi]) + spacing / 2
+    run = axis_run(points, point, rz, across=bv, height=bz, gap=gap, max_offset=gap)
+    return None if run is None else (run[0] - spacing / 2, run[1] + spacing / 2)
 
 
 def run_width(points: np.ndarray, point: np.ndarray, rz: float, spacing: float,

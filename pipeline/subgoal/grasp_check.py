@@ -54,19 +54,10 @@ def narrowing_direction(state: np.ndarray, goal: np.ndarray) -> np.ndarray | Non
 def swept_run(clay: np.ndarray, grasp: Grasp, plate: tuple[float, float] = PLATE) -> tuple[float, float] | None:
     """The contiguous run (start, end), m along the closing axis from the grasp point, of the clay (M, 3)
     in the slab the fingertip plates sweep; None when no clay is in it near the grasp point."""
-    axis = np.array([math.cos(grasp.rz), math.sin(grasp.rz), 0.0])
-    across = np.array([-axis[1], axis[0], 0.0])
-    rel = np.asarray(clay, np.float64) - np.array([grasp.x, grasp.y, grasp.z])
-    t = np.sort(rel[(np.abs(rel @ across) < plate[0] / 2) & (np.abs(rel[:, 2]) < plate[1] / 2)] @ axis)
-    if len(t) == 0:
-        return None
-    i = int(np.argmin(np.abs(t)))
-    lo = hi = i
-    while lo > 0 and t[lo] - t[lo - 1] < RUN_GAP:
-        lo -= 1
-    while hi < len(t) - 1 and t[hi + 1] - t[hi] < RUN_GAP:
-        hi += 1
-    return float(t[lo]), float(t[hi])
+    from pipeline.geometry.runs import axis_run
+
+    return axis_run(clay, (grasp.x, grasp.y, grasp.z), grasp.rz, across=plate[0] / 2, height=plate[1] / 2,
+                    gap=RUN_GAP)
 
 
 def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray, clay: np.ndarray | None = None,
