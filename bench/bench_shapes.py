@@ -11,7 +11,10 @@ deterministic for its seed, so this is the trial's clay) and measured on the sim
 - ``<shape>_<source>_final_mm``: the same at the end; ``<shape>_<source>_gain_pct``: 100 (1 - final /
   placed); ``<shape>_<source>_pieces_n``: connected clay pieces at the end
   (pipeline.geometry.pieces, link two rest particle spacings, pieces of at least a tenth of a ball);
-- ``<shape>_<source>_actions_n``: refinement actions executed; ``<source>_trial_s``: trial wall times.
+- ``<shape>_<source>_actions_n``: refinement actions executed; ``<source>_trial_s``: trial wall times;
+  ``pipeline_model_grasps_n`` / ``pipeline_rule_grasps_n`` / ``pipeline_presses_n``: the pipeline's
+  executed grasps from the action model and from the grasp rule (where the check rejected the
+  model's), and its presses, summed over shapes (mean over seeds).
 
 Summaries (counts end in _n, percentages in _pct): ``<source>_improved_n`` shapes whose end distance
 is at least 5% below the after-placement distance (per seed, then the mean over seeds);
@@ -67,8 +70,12 @@ def measure_trial(trial: str | Path) -> dict:
     final = chamfer(parts, goal)
     vol = world.config.particle_volume
     pieces = count_pieces(parts, rest_link(vol), min_points=max(1, round(MIN_PIECE_BALLS * world.config.particles_per_ball)))
+    chosen = [str(s.action.get("chosen_by") or "") for s in reader.steps() if s.action.get("kind") == "grasp"]
     return {"placed_mm": placed * 1000, "final_mm": final * 1000, "gain_pct": 100.0 * (1.0 - final / placed),
             "pieces_n": pieces, "actions_n": len(actions) - n_place,
+            "model_grasps_n": sum(c.startswith("action model") for c in chosen),
+            "rule_grasps_n": sum(c.startswith("grasp rule") for c in chosen),
+            "presses_n": sum(a["kind"] == "press" for a in actions),
             "trial_s": float(sum((reader.meta.get("timings") or {}).values()))}
 
 
@@ -89,6 +96,10 @@ def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
             x = by.get(("X", source))
             if x:
                 out[f"x_pieces_{source}_n"] = mean([r["pieces_n"] for r in x])
+    pipe = [r for r in rows if r["source"] == "pipeline"]
+    for fig in ("model_grasps_n", "rule_grasps_n", "presses_n"):
+        if pipe and all(fig in r for r in pipe):
+            out[f"pipeline_{fig}"] = sum(r[fig] for r in pipe) / max(1, len(seeds))
     ratios = [mean([r["final_mm"] for r in by[(sh, "pipeline")]]) / mean([r["final_mm"] for r in by[(sh, "oracle")]])
               for sh in SHAPES if (sh, "pipeline") in by and (sh, "oracle") in by]
     if ratios:

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine: set up, then a full text-to-3D trial of a paper shape at the ci
-# preset (plan, place, refine with presses and the packaged grasp model), the oracle sculptor's trial of
+# preset (plan, place, refine with presses and grasps: the packaged model's, the rule's where the grasp check
+# rejects them), the oracle sculptor's trial of
 # the same shape (side by side: each trial is one process, the machine has two cores), scores of both,
 # and a small report. Re-running resumes: finished trials are kept.
 #   bash scripts/main.sh [OUT] [PROMPT]      (defaults: runs/main, X)

@@ -119,7 +119,7 @@ def test_a_grasp_that_cannot_make_the_change_is_not_executed_and_the_reasoner_is
     # the model's grasp closes along x, where the sub-goal narrows the cluster along y
     _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, 0.01,
                                             0.8 * float(np.ptp(c[:, 0]))))
-    meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
+    meta = run_trial(_cfg(checkpoint, max_refine_steps=1, grasps="model"), tmp_path / "t")
     assert meta["status"] == "done"
     r = TrialReader(tmp_path / "t")
     assert [s.action["kind"] for s in r.steps()] == ["place"] * 4  # nothing executed
@@ -131,6 +131,21 @@ def test_a_grasp_that_cannot_make_the_change_is_not_executed_and_the_reasoner_is
     assert payloads[0] == [] and len(payloads[1]) == 1 and payloads[1][0]["function"] == "thin"
     assert payloads[1][0]["direction"] == [1.0, 0.0, 0.0]
     assert "the robot cannot make them" in made[0].requests[1].prompt
+
+
+def test_model_or_rule_executes_the_rules_grasp_where_the_models_is_rejected(
+        script_subgoals, tmp_path, monkeypatch, checkpoint):
+    script_subgoals(THIN, retries=0)
+    _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, 0.01,
+                                            0.8 * float(np.ptp(c[:, 0]))))  # wrong axis: rejected
+    assert TrialConfig.grasps == "model_or_rule"
+    meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
+    assert meta["status"] == "done"
+    last = TrialReader(tmp_path / "t").steps()[-1]
+    assert last.action["kind"] == "grasp" and last.action["chosen_by"].startswith("grasp rule")
+    (tried,) = last.action["rejected_grasps"]
+    assert tried["chosen_by"] == "action model" and "degrees from the direction" in tried["reason"]
+    assert abs(math.remainder(last.action["grasp"]["rz"] - math.pi / 2, math.pi)) < 0.2  # closes along y
 
 
 def test_a_grasp_that_makes_the_change_is_executed(script_subgoals, tmp_path, monkeypatch, checkpoint):
@@ -293,6 +308,7 @@ def test_resume_keeps_the_goal_it_wrote(line_trial, tmp_path):
     ({"function": "shorten", "direction": [1, 0, 0], "weight": 0.5}, 0.0),
     ({"function": "lengthen", "direction": [0, 1, 0], "weight": 0.5}, 0.0),  # longer along y: squeezed along x
     ({"function": "thin", "direction": [0.7071, 0.7071, 0], "weight": 1.0}, -math.pi / 4),
+    ({"function": "lengthen", "direction": [0, 0, 1], "weight": 0.5}, math.pi / 2),  # taller: along the wide y
 ])
 def test_grasp_rule_closes_where_the_modification_narrows_the_cluster(mod, axis):
     from pipeline.geometry.modify import Modification, apply_modification
@@ -301,10 +317,13 @@ def test_grasp_rule_closes_where_the_modification_narrows_the_cluster(mod, axis)
 
     rng = np.random.default_rng(0)
     state = _ball_cluster(rng, centre=(0.01, -0.005))
+    state[:, 1] = -0.005 + 1.3 * (state[:, 1] + 0.005)  # wider along y than along x
     m = Modification.from_dict({"cluster": 0, **mod})
     goal = apply_modification(state[None], m)[0]
     g = grasp_for(m, state, goal, z_min=0.0101)
-    assert abs(math.remainder(g.rz - axis, math.pi)) < 1e-6
+    # a direction the modification names is exact; the cluster's own wide axis is its sample's
+    tol = 0.1 if mod["direction"] == [0, 0, 1] else 1e-6
+    assert abs(math.remainder(g.rz - axis, math.pi)) < tol
     assert (g.x, g.y) == pytest.approx(tuple(state[:, :2].mean(0))) and g.z == pytest.approx(0.0101)
     assert 0.005 <= g.d < float(np.ptp(state[:, :2] @ np.array([math.cos(g.rz), math.sin(g.rz)])))
     assert check_grasp(g, state, expected_effect(state, m)) is None  # the rule's grasp passes the check
@@ -319,3 +338,19 @@ def test_pipeline_with_rule_grasps_needs_no_model(tmp_path, script_subgoals):
     assert last.action["kind"] == "grasp" and last.action["chosen_by"].startswith("grasp rule")
     with pytest.raises(InputError, match="field 'grasps'"):
         TrialConfig(prompt="X", grasps="guess").validate()
+
+
+def test_a_modification_whose_action_did_not_help_is_not_asked_for_again_at_once(
+        script_subgoals, tmp_path, monkeypatch):
+    from pipeline.geometry import distances
+
+    made = script_subgoals(THIN, retries=0)
+    monkeypatch.setattr(distances, "chamfer", lambda a, b, *k, **kw: 0.004)  # no action brings anything closer
+    meta = run_trial(_cfg(None, grasps="rule", action_model=None, max_refine_steps=2), tmp_path / "t")
+    assert meta["status"] == "done"
+    r = TrialReader(tmp_path / "t")
+    (ineffective,) = [e for e in r.events() if e["kind"] == "modification_ineffective"]
+    assert ineffective["modification"]["function"] == "thin"
+    first, second = made[0].requests[0], made[0].requests[1]
+    assert first.payload["unavailable"] == []
+    assert [m["function"] for m in second.payload["unavailable"]] == ["thin"]

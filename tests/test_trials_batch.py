@@ -161,3 +161,80 @@ def test_worker_chunks_keep_every_worker_busy_and_every_job_once():
         assert len(chunks) >= min(workers, len(jobs))
     assert worker_chunks(list(range(4)), 2, 4) == [[0, 2], [1, 3]]
     assert worker_chunks([], 2, 4) == []
+
+
+def _hold_lock(root: str, ready, release) -> None:  # in a child process: hold the trial's lock until told
+    from pipeline.trial.lock import trial_lock
+
+    with trial_lock(root):
+        ready.set()
+        release.wait(30)
+
+
+def test_a_second_writer_of_a_trial_fails_at_once_and_touches_nothing(tmp_path):
+    import multiprocessing
+
+    from pipeline.runner.batch import run_job
+    from pipeline.trial.lock import TrialBusy
+
+    root = tmp_path / "t"
+    ctx = multiprocessing.get_context("spawn")
+    ready, release = ctx.Event(), ctx.Event()
+    holder = ctx.Process(target=_hold_lock, args=(str(root), ready, release))
+    holder.start()
+    try:
+        assert ready.wait(60)
+        cfg = TrialConfig(prompt="line", preset="ci", source="oracle", max_refine_steps=0)
+        with pytest.raises(TrialBusy, match=f"pid {holder.pid}"):
+            run_trial(cfg, root)
+        res = run_job({"name": "t", "config": cfg.__dict__ | {}, "out": str(root)})
+        assert res["status"] == "busy" and str(holder.pid) in res["reason"]
+        assert sorted(p.name for p in root.iterdir()) == [".lock"]  # nothing written beside the lock
+    finally:
+        release.set()
+        holder.join(30)
+    meta = run_trial(TrialConfig(prompt="line", preset="ci", source="oracle", max_refine_steps=0), root)
+    assert meta["status"] == "done"  # the lock went with its process
+
+
+def _orphan(pid_file: str, out: str) -> None:  # a batch process whose worker outlives it
+    import multiprocessing
+    import os
+
+    from pipeline.runner.batch import exit_with_parent
+
+    def worker(parent_pid, out):
+        import time
+        exit_with_parent(parent_pid, poll_s=0.05)
+        for i in range(600):
+            Path(out).write_text(str(i))
+            time.sleep(0.05)
+
+    ctx = multiprocessing.get_context("fork")
+    p = ctx.Process(target=worker, args=(os.getpid(), out))
+    p.start()
+    Path(pid_file).write_text(str(p.pid))
+    os._exit(0)  # the batch process dies (as under kill -9): its worker must not go on
+
+
+def test_a_worker_exits_when_its_batch_process_is_killed(tmp_path):
+    import multiprocessing
+    import os
+    import time
+
+    ctx = multiprocessing.get_context("spawn")
+    out, pid_file = tmp_path / "beat", tmp_path / "worker.pid"
+    parent = ctx.Process(target=_orphan, args=(str(pid_file), str(out)))
+    parent.start()
+    parent.join(60)
+    worker_pid = int(pid_file.read_text())
+    deadline = time.time() + 10
+    while time.time() < deadline:
+        try:
+            os.kill(worker_pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(worker_pid, 9)
+        pytest.fail("the worker went on after its batch process died")

@@ -56,3 +56,18 @@ def test_trial_world_overrides_are_checked_and_compare_with_older_trials():
     old = {k: v for k, v in stored(TrialConfig(prompt="X", source="oracle")).items() if k != "world"}
     assert TrialConfig(prompt="X", source="oracle").differences(old) == []  # written before the field existed
     assert cfg.differences(old) == ["world"]
+
+
+def test_a_field_the_source_never_reads_does_not_make_another_trial():
+    import json
+    from dataclasses import asdict
+
+    from pipeline.common.io import dumps
+    from pipeline.runner import TrialConfig
+
+    oracle = json.loads(dumps(asdict(TrialConfig(prompt="X", source="oracle", grasps="model"))))
+    assert TrialConfig(prompt="X", source="oracle", grasps="rule").differences(oracle) == []
+    assert TrialConfig(prompt="X", source="oracle", oracle_presses=3).differences(oracle) == ["oracle_presses"]
+    pipe = {**oracle, "source": "pipeline"}
+    assert TrialConfig(prompt="X", grasps="rule").differences(pipe) == ["grasps"]
+    assert TrialConfig(prompt="X", grasps="model", oracle_presses=3).differences(pipe) == []

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from pipeline.common.errors import InputError
-from pipeline.runner.config import TrialConfig
+from pipeline.runner.config import GRASP_SOURCES, TrialConfig
 
 from .options import add_world_options
 
@@ -51,9 +51,10 @@ def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool) -> None:
         p.add_argument("--action-model", metavar="CKPT",
                        help="grasp model checkpoint from `sculpt train actions` (default: $CLAYSCULPT_ACTION_MODEL, "
                             "else the packaged ci-preset model pipeline/action_model/checkpoints/cluster-dm-frozen-ci.pt)")
-        p.add_argument("--grasps", choices=("model", "rule"), default=TrialConfig.grasps,
-                       help="refinement grasps from the action 'model' (default) or the geometric 'rule' "
-                            "(pipeline.subgoal.grasp_rule, the baseline a model is measured against)")
+        p.add_argument("--grasps", choices=GRASP_SOURCES, default=TrialConfig.grasps,
+                       help="refinement grasps from the action 'model', the geometric 'rule' "
+                            "(pipeline.subgoal.grasp_rule, the baseline a model is measured against), or "
+                            "'model_or_rule' (default): the model's, the rule's where the grasp check rejects it")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -93,8 +94,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE", help="backend option; repeatable")
     t.add_argument("--action-model", metavar="CKPT", help="pipeline trials: grasp model checkpoint "
                                                           "(default as for `sculpt run`)")
-    t.add_argument("--grasps", choices=("model", "rule"), default=TrialConfig.grasps,
-                   help="pipeline trials: grasps from the action 'model' (default) or the geometric 'rule'")
+    t.add_argument("--grasps", choices=GRASP_SOURCES, default=TrialConfig.grasps,
+                   help="pipeline trials: grasps from the action 'model', the geometric 'rule', or "
+                        "'model_or_rule' (default: the rule's where the grasp check rejects the model's)")
     t.add_argument("--candidates", type=int, default=TrialConfig.oracle_candidates,
                    help=f"oracle trials: candidate grasps per refinement step (default {TrialConfig.oracle_candidates})")
     t.add_argument("--presses", type=int, default=TrialConfig.oracle_presses,

@@ -16,7 +16,8 @@ extraction, validation, caching and logging as a model's reply. The rules:
   last remove both changed nothing.
 - subgoal: the smooth goal of the prior's shape for the prior's cells (pipeline.prior.goal: the
   shape with the clay's volume), its visible surface aligned to the clay (pipeline.prior.align; the
-  cameras see surfaces too), then greedily pick the modifications that most reduce the chamfer
+  cameras see surfaces too); where the clay is in more pieces than the shape, lengthen clusters
+  toward the nearest other piece (pipeline.subgoal.join); otherwise greedily pick the modifications that most reduce the chamfer
   distance (pipeline.subgoal.search), never one the request lists as unavailable; done when none
   improves by the margin.
 - rating: chamfer distance between the clay and the aligned template -> 1..5
@@ -134,13 +135,19 @@ class RuleReasoner(LLMBackend):
     def _subgoal(self, shape: str, payload: dict) -> dict:
         from pipeline.prior.align import align_template
         from pipeline.prior.goal import goal_for
+        from pipeline.subgoal.join import join_modifications
         from pipeline.subgoal.search import greedy_modifications
 
         clusters = self._clay(payload)
         goal = goal_for(shape, self.prior(shape).cells(), prior=self.prior_name, seed=self.seed)
         template, cd = align_template(goal.surface, clusters.reshape(-1, 3))
+        unavailable = payload.get("unavailable") or ()
+        joins = join_modifications(clusters, template, exclude=unavailable)
+        if joins:
+            return {"done": False, "modifications": [m.to_dict() for m in joins[:self.max_modifications]],
+                    "reason": "rule: the clay is in more pieces than the shape: lengthen toward the nearest piece"}
         res = greedy_modifications(clusters, template, max_modifications=self.max_modifications,
-                                   margin=self.subgoal_margin, exclude=payload.get("unavailable") or ())
+                                   margin=self.subgoal_margin, exclude=unavailable)
         if res.done:
             return {"done": True, "modifications": [],
                     "reason": f"rule: no modification improves the chamfer distance to the shape's surface "

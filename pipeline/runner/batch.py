@@ -23,6 +23,7 @@ from pipeline.common.errors import InputError
 from pipeline.common.io import read_json, write_json
 from pipeline.common.registry import Registry
 from pipeline.trial import layout
+from pipeline.trial.lock import TrialBusy
 
 from .config import TrialConfig
 
@@ -240,6 +241,8 @@ def run_job(job: dict) -> dict:
         cfg = from_dict(TrialConfig, job["config"], source=job["name"])
         meta = run_trial(cfg, out, resume=trial_state(out) != "new")
         status, reason = meta.get("status"), meta.get("reason")
+    except TrialBusy as e:  # another process writes this trial: leave its files alone
+        status, reason = "busy", str(e)
     except BaseException as e:  # noqa: BLE001 - a broken trial is recorded, the batch goes on
         status, reason = "failed", f"{type(e).__name__}: {e}"
         if (out / layout.TRIAL_JSON).exists():
@@ -255,6 +258,22 @@ def run_job(job: dict) -> dict:
         if isinstance(e, KeyboardInterrupt):
             raise
     return {"name": job["name"], "status": status, "reason": reason, "seconds": time.perf_counter() - t0}
+
+
+def exit_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
+    """In a worker process: exit as soon as the batch process that started it (``parent_pid``) is gone,
+    so a killed batch leaves no worker sculpting on into folders a restarted batch will use (the
+    trial it was writing resumes from its last finished step)."""
+    import os
+    import threading
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(3)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 # --- executors -----------------------------------------------------------------------------------
@@ -286,12 +305,14 @@ def local_executor(jobs: list[dict], cfg: BatchConfig) -> Iterator[dict]:
     on Python 3.11.)
     """
     import multiprocessing
+    import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")
     threads = threads_per_trial(cfg.workers)
     chunks = worker_chunks([{**j, "threads": threads} for j in jobs], cfg.workers, cfg.trials_per_worker)
-    with ProcessPoolExecutor(max_workers=max(1, int(cfg.workers)), mp_context=ctx, max_tasks_per_child=1) as pool:
+    with ProcessPoolExecutor(max_workers=max(1, int(cfg.workers)), mp_context=ctx, max_tasks_per_child=1,
+                             initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(run_jobs, c): c for c in chunks}
         for fut in as_completed(futures):
             try:

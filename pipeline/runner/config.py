@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+GRASP_SOURCES = ("model", "rule", "model_or_rule")  # TrialConfig.grasps
+# fields a source never reads: a stored trial that differs only in them is the same trial
+UNUSED_BY = {"oracle": ("grasps",), "pipeline": ("oracle_candidates", "oracle_presses", "oracle_min_gain")}
+
 
 @dataclass
 class TrialConfig:
@@ -19,7 +23,9 @@ class TrialConfig:
     llm_options: dict = field(default_factory=dict)  # options of the backend (base_url, model, ...)
     prior: str = "templates"  # text-to-shape prior: templates or point_e
     action_model: str | None = None  # checkpoint of the grasp model (sculpt train actions); pipeline only
-    grasps: str = "model"  # pipeline: grasps from the action 'model', or from the geometric 'rule' (a baseline)
+    # pipeline: grasps from the action 'model', from the geometric 'rule' (a baseline), or 'model_or_rule': the
+    # model's grasp, and the rule's where the grasp check rejects the model's (each step records which)
+    grasps: str = "model_or_rule"
     goal_file: str | None = None  # a user's goal cloud (.ply/.npy/.npz) for goal.ply instead of the smooth goal
     max_refine_steps: int = 24  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
     max_failed_subgoals: int = 2  # sub-goal requests that fail every retry before the trial fails
@@ -47,7 +53,8 @@ class TrialConfig:
         given = json.loads(dumps(asdict(self)))
         # a field added after the trial was written counts as its default (the behaviour it ran with)
         stored = {**json.loads(dumps(asdict(type(self)()))), **stored}
-        return sorted(k for k in set(stored) | set(given) if stored.get(k) != given.get(k))
+        unused = set(UNUSED_BY.get(self.source, ()))  # a field this source never reads changes nothing
+        return sorted(k for k in (set(stored) | set(given)) - unused if stored.get(k) != given.get(k))
 
     def validate(self) -> "TrialConfig":
         """Check the fields before anything is written; bad values raise InputError naming the field."""
@@ -76,14 +83,15 @@ class TrialConfig:
             raise InputError("source must be 'pipeline' or 'oracle'", field="source", value=self.source)
         if int(self.max_refine_steps) < 0:
             raise InputError("max_refine_steps must be 0 or more", field="max_refine_steps", value=self.max_refine_steps)
-        if self.grasps not in ("model", "rule"):
-            raise InputError("grasps must be 'model' (the action model) or 'rule' (pipeline.subgoal.grasp_rule)",
+        if self.grasps not in GRASP_SOURCES:
+            raise InputError("grasps must be 'model' (the action model), 'rule' (pipeline.subgoal.grasp_rule) or "
+                             "'model_or_rule' (the rule where the check rejects the model's)",
                              field="grasps", value=self.grasps)
-        if self.source == "pipeline" and self.max_refine_steps > 0 and self.grasps == "model" and not self.action_model:
+        if self.source == "pipeline" and self.max_refine_steps > 0 and self.grasps != "rule" and not self.action_model:
             raise InputError("the pipeline needs an action-model checkpoint for its refinement grasps "
                              "(--action-model PATH from `sculpt train actions`), or --max-refine-steps 0",
                              field="action_model")
-        if self.source == "pipeline" and self.max_refine_steps > 0 and self.grasps == "model":
+        if self.source == "pipeline" and self.max_refine_steps > 0 and self.grasps != "rule":
             from pathlib import Path
 
             if not Path(self.action_model).is_file():

@@ -4,12 +4,17 @@ It follows the same coarse-to-fine process as the pipeline, with an explicit goa
 goal.ply (the smooth goal, pipeline.prior.goal: the prior's shape with the clay's volume, or a user's
 goal file). It places one ball per occupied cell of the prior's shape (of the goal file's cloud),
 bottom-up, then refines with grasps and presses chosen by search in the clay world: at each step it
-tries candidate actions on copies of the world state (snapshot / restore) and executes the one that
-most lowers the Chamfer distance of the clay to the goal, stopping when no candidate lowers it by
-``oracle_min_gain``. Grasp candidates compare the clay's width with the goal's along each closing
-direction (a sculptor thins what is too thick and flattens round flanks against flat faces); press
-candidates bring the clay down to the goal's top where clay stands above it (presses where the goal
-has nothing would only spread the clay further out). The search sees the simulator's particles (what
+tries candidate actions, and each grasp followed by the press that completes it, on copies of the
+world state (snapshot / restore), and executes the plan (one action, or a squeeze and its press over
+two steps) that most lowers its objective, stopping when no candidate lowers it by
+``oracle_min_gain``. The objective (``SearchObjective``) is the Chamfer distance of the clay to the
+goal, raised by TOPOLOGY_WEIGHT of itself for each clay piece more than the goal has: the whole-shape
+distance barely notices a bridge between two balls, but a sculptor of a one-piece shape joins its
+parts. Grasp candidates compare the clay's run with the goal's in the slab the fingertips sweep along
+each closing direction (a sculptor thins what is too thick and flattens round flanks against flat
+faces); press candidates bring the clay down to the goal's top where clay stands above it (presses
+where the goal has nothing would only spread the clay further out). Candidates are taken in turns
+across places, so the few simulated per step cover the clay. The search sees the simulator's particles (what
 a human sculptor knows of the real clay); the recorded steps go through the same cameras and
 perception as the pipeline's.
 """

@@ -77,12 +77,20 @@ def run_trial(cfg: TrialConfig, out: str | Path, *, resume: bool = False,
     """Run (or resume) one trial into ``out``; returns trial.json's final contents.
 
     A trial whose reasoner fails every retry or whose simulation diverges ends with status 'failed'
-    and its reason; every step written so far stays intact.
+    and its reason; every step written so far stays intact. A second process on the same folder
+    raises pipeline.trial.lock.TrialBusy and writes nothing.
     """
+    from pipeline.trial.lock import trial_lock
+
     cfg.validate()
     out = Path(out)
     if resume and (out / layout.TRIAL_JSON).is_file() and read_json(out / layout.TRIAL_JSON).get("status") == "done":
         return read_json(out / layout.TRIAL_JSON)  # nothing left to do; a finished trial is never rewritten
+    with trial_lock(out):  # one writer per trial folder (TrialBusy for a second one)
+        return _run_locked(cfg, out, resume, on_step)
+
+
+def _run_locked(cfg: TrialConfig, out: Path, resume: bool, on_step) -> dict:
     writer = _open_writer(cfg, out, resume)
     timings = Timings(dict(writer.meta().get("timings") or {}) if resume else {})
     try:
@@ -284,23 +292,30 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
         return predictor
 
     def action_for(mod, clusters) -> tuple[object, dict]:
-        """The action for one modification (a press for 'flatten' where the world can press, else the
-        action model's grasp), or (None, why) when the grasp cannot make the change."""
+        """The action for one modification (a press for 'flatten' where the world can press, else a checked
+        grasp from the source ``cfg.grasps`` names), or (None, why) when no grasp can make the change."""
         goal = apply_modification(clusters, mod)
         c = int(mod.cluster)
         if mod.function == "flatten" and rec.world.can_press:
             return press_for_flatten(clusters, goal, c), {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}
-        with timings.stage("action_model"):
-            if cfg.grasps == "rule":
-                grasp, by = grasp_for(mod, clusters[c], goal[c], limits.get("z_min") or 0.0), "grasp rule"
-            else:
-                grasp, by = grasp_model().predict_grasp(clusters, goal, c), "action model"
-            grasp = clamp_grasp(grasp, limits)[0]
         # checked against what the change asks of the clay (volume kept: a lengthening narrows it across)
-        why = check_grasp(grasp, clusters[c], expected_effect(clusters[c], mod), clay=clay, plate=plate)
-        if why is not None:
-            return None, {"grasp": grasp.to_dict(), "chosen_by": by, "reason": why}
-        return grasp, {"chosen_by": f"{by} (checked: pipeline.subgoal.grasp_check)"}
+        effect = expected_effect(clusters[c], mod)
+        tried: list[dict] = []
+        for source in (("model", "rule") if cfg.grasps == "model_or_rule" else (cfg.grasps,)):
+            with timings.stage("action_model" if source == "model" else "grasp_rule"):
+                if source == "rule":
+                    grasp, by = grasp_for(mod, clusters[c], goal[c], limits.get("z_min") or 0.0), "grasp rule"
+                else:
+                    grasp, by = grasp_model().predict_grasp(clusters, goal, c), "action model"
+                grasp = clamp_grasp(grasp, limits)[0]
+            why = check_grasp(grasp, clusters[c], effect, clay=clay, plate=plate)
+            if why is None:
+                info = {"chosen_by": f"{by} (checked: pipeline.subgoal.grasp_check)"}
+                return grasp, ({**info, "rejected_grasps": tried} if tried else info)
+            tried.append({"grasp": grasp.to_dict(), "chosen_by": by, "reason": why})
+        return None, {**tried[-1], "rejected_grasps": tried} if len(tried) > 1 else tried[-1]
+
+    last: dict = {}  # the modification acted on at the previous iteration, its sub-goal cluster and distance
 
     def decide(it: int, obs) -> Decision:
         nonlocal clay
@@ -309,6 +324,14 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
         clay = np.asarray(per.clay)
         unavailable: list[dict] = []
         rejected: list[dict] = []
+        if last:  # an action that left its cluster no closer to its sub-goal is not asked for again at once
+            mapping = per.from_previous  # cluster indices may permute between steps
+            now = int(mapping[last["cluster"]]) if mapping is not None else last["cluster"]
+            if float(chamfer(clusters[now], last["goal"])) >= last["before"]:
+                unavailable.append({**last["modification"], "cluster": now})
+                writer.event("modification_ineffective", iteration=it, modification=unavailable[-1],
+                             reason="its action left the cluster no closer to the sub-goal")
+            last.clear()
         for _ in range(MAX_SUBGOAL_ASKS):
             with timings.stage("subgoals"):
                 sub = generate_subgoal(cfg.prompt, clusters, backend, clusters_llm=per.clusters_llm,
@@ -329,6 +352,8 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
                 goal = apply_modification(clusters, mod)[c]
                 details = {"cluster": c, "modification": mod.to_dict(), "subgoal": sub.to_dict(),
                            "cd_to_subgoal_before": float(chamfer(clusters[c], goal)), "rejected": rejected, **info}
+                last.update(cluster=c, modification=mod.to_dict(), goal=goal,
+                            before=details["cd_to_subgoal_before"])
                 return Decision("act", action, details, goal_cluster=goal)
         return Decision("done", reason=f"the robot cannot make any of the {len(rejected)} modifications proposed "
                                        f"in {MAX_SUBGOAL_ASKS} requests", details={"rejected": rejected})

@@ -8,8 +8,9 @@ the modification narrows the cluster, to the width it asks for there:
 - shorten along a horizontal u: along u, to G's extent along u;
 - lengthen along a horizontal u: across u, to S's extent across u shrunk by the length gained (clay
   keeps its volume: a squeeze across is what makes it longer);
-- lengthen along z (taller): along S's narrower horizontal axis, to its extent there over sqrt of the
-  height gained;
+- lengthen along z (taller): along S's wider horizontal axis (the clay keeps its footprint's shape,
+  so the squeeze narrows it most where it is widest), to its extent there over sqrt of the height
+  gained;
 - flatten (a world that cannot press): along S's narrower horizontal axis, to 90% of its extent.
 """
 
@@ -52,6 +53,7 @@ def grasp_for(mod: Modification, state: np.ndarray, goal: np.ndarray, z_min: flo
         width = _extent(s, axis) / (1.0 + GROW * float(mod.weight))
     elif mod.function == "lengthen":
         axis = _narrow_axis(s)
+        axis = np.array([-axis[1], axis[0]])
         width = _extent(s, axis) / math.sqrt(1.0 + GROW * float(mod.weight))
     else:
         axis = _narrow_axis(s)

@@ -6,9 +6,14 @@ most, apply it, repeat up to ``max_modifications`` times. It stops ('done') when
 improves the distance by less than ``margin`` (relative) or less than ``min_gain_m`` (metres).
 
 Each candidate is scored by what the robot's action would make of the cluster, ``expected_effect``:
-the modification with the clay's volume kept (a press spreads what it lowers, a squeeze raises what
-it narrows), where the paper's functions move points along one axis only. The answer is the paper's
+the modification with the clay's volume kept (a press spreads what it lowers, by the square root of
+the height it takes off what the clay rests on; a squeeze raises what it narrows), where the paper's functions move points along one axis only. The answer is the paper's
 modification itself; only the choice among them knows that clay is incompressible.
+
+The search lowers the distance raised by ``topology_weight`` of itself for each piece the clay is in
+beyond the template's own (``PieceCounter``: connected parts of the perceived points, linked within a
+few of their sampling steps): the whole-shape distance barely notices two balls of an X joining, but
+the shape is one piece, and a lengthening that closes the gap between them is what a sculptor does.
 """
 
 from __future__ import annotations
@@ -29,6 +34,11 @@ CANDIDATE_DIRECTIONS = {
     "flatten": ((0.0, 0.0, -1.0),),
 }
 WEIGHTS = (0.25, 0.5, 1.0)
+TOP_QUANTILE = 0.9  # a cluster's top: perceived points scatter above the surface, the maximum is an outlier
+GROUND_CROP = 0.005  # m: a cluster whose lowest perceived point is under this rests on the table
+TOPOLOGY_WEIGHT = 0.1  # each piece beyond the template's adds this share of the distance to the objective
+LINK_STEPS = 1.5  # perceived points closer than this many sampling steps are one piece
+MIN_PIECE_SHARE = 0.02  # parts with fewer than this share of the points are noise, not pieces
 
 
 @dataclass
@@ -67,7 +77,12 @@ def expected_effect(cluster: np.ndarray, mod: Modification) -> np.ndarray:
             out[:, :2] += np.outer((f - 1.0) * t, axis)
 
     if mod.function == "flatten":
-        scale_xy(1.0 / np.sqrt(max(1.0 - SHRINK * w, 1e-3)))
+        # the clay spreads by the height it loses, counted from what it rests on: the table for a cluster
+        # whose perceived floor is within GROUND_CROP of it (perception crops the table's few millimetres)
+        ground = 0.0 if floor0 < GROUND_CROP else floor0
+        top0 = float(np.quantile(np.asarray(cluster)[:, 2], TOP_QUANTILE)) - ground
+        top1 = float(np.quantile(out[:, 2], TOP_QUANTILE)) - ground
+        scale_xy(float(np.sqrt(top0 / max(top1, 1e-3 * max(top0, 1e-9)))) if top0 > 0 else 1.0)
     elif mod.function == "thin" or (mod.function == "shorten" and horizontal):
         out[:, 2] = floor + (out[:, 2] - floor) / max(1.0 - SHRINK * w, 1e-3)
     elif mod.function == "shorten":
@@ -78,6 +93,32 @@ def expected_effect(cluster: np.ndarray, mod: Modification) -> np.ndarray:
     elif mod.function == "lengthen":
         scale_xy(1.0 / np.sqrt(1.0 + GROW * w))
     return out
+
+
+def sampling_step(points: np.ndarray) -> float:
+    """The 90th percentile nearest-neighbour distance of a cloud (M, 3), metres: its coarsest sampling step."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, np.float64)
+    if len(pts) < 2:
+        return 0.0
+    d, _ = cKDTree(pts).query(pts, k=2)
+    return float(np.quantile(d[:, 1], 0.9))
+
+
+class PieceCounter:
+    """Counts the pieces of perceived clay (M, 3): parts linked within LINK_STEPS sampling steps of the
+    clay as perceived when the counter is made, ignoring parts under MIN_PIECE_SHARE of the points."""
+
+    def __init__(self, clay: np.ndarray):
+        pts = np.asarray(clay, np.float64).reshape(-1, 3)
+        self.link = max(LINK_STEPS * sampling_step(pts), 1e-4)
+        self.min_points = max(1, int(round(MIN_PIECE_SHARE * len(pts))))
+
+    def __call__(self, points: np.ndarray) -> int:
+        from pipeline.geometry.pieces import count_pieces
+
+        return count_pieces(np.asarray(points, np.float64).reshape(-1, 3), self.link, self.min_points)
 
 
 def _key(mod: Modification) -> tuple:
@@ -98,12 +139,22 @@ def candidates(n_clusters: int, exclude=()):
 
 
 def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modifications: int = 3,
-                         margin: float = 0.02, min_gain_m: float = 2e-5, exclude=()) -> SearchResult:
+                         margin: float = 0.02, min_gain_m: float = 2e-5, exclude=(),
+                         topology_weight: float = TOPOLOGY_WEIGHT) -> SearchResult:
     """Best modifications for clusters (K, L, 3) metres toward the aligned template (T, 3) metres; none of
-    ``exclude`` is proposed."""
+    ``exclude`` is proposed. ``distances`` are the objective: chamfer (m) raised by ``topology_weight``
+    per extra piece (module docstring); 0 leaves pieces out."""
     cur = np.asarray(clusters, dtype=np.float64)
     tmpl = np.asarray(template, dtype=np.float64)
-    d0 = chamfer(cur.reshape(-1, 3), tmpl)
+    count = PieceCounter(cur) if topology_weight > 0 else None
+    target_pieces = PieceCounter(tmpl)(tmpl) if count is not None else 0
+
+    def objective(arr: np.ndarray, cd: float) -> float:
+        if count is None:
+            return cd
+        return cd * (1.0 + topology_weight * max(0, count(arr) - target_pieces))
+
+    d0 = objective(cur, chamfer(cur.reshape(-1, 3), tmpl))
     dists = [d0]
     chosen: list[Modification] = []
     for _ in range(max_modifications):
@@ -111,7 +162,10 @@ def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modi
         for mod in candidates(len(cur), exclude):
             arr = cur.copy()
             arr[mod.cluster] = expected_effect(cur[mod.cluster], mod)
-            d = chamfer(arr.reshape(-1, 3), tmpl)
+            cd = chamfer(arr.reshape(-1, 3), tmpl)
+            if cd >= best_d - 1e-12:  # the pieces term only raises it: no need to count
+                continue
+            d = objective(arr, cd)
             if d < best_d - 1e-12:
                 best_mod, best_d, best_arr = mod, d, arr
         gain = dists[-1] - best_d
