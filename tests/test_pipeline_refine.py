@@ -354,3 +354,37 @@ def test_a_modification_whose_action_did_not_help_is_not_asked_for_again_at_once
     first, second = made[0].requests[0], made[0].requests[1]
     assert first.payload["unavailable"] == []
     assert [m["function"] for m in second.payload["unavailable"]] == ["thin"]
+
+
+def test_grasp_rule_narrows_clay_in_steps():
+    from pipeline.geometry.modify import Modification, apply_modification
+    from pipeline.subgoal.grasp_rule import MIN_SQUEEZE, grasp_for
+
+    state = _ball_cluster(np.random.default_rng(1))
+    width = float(np.ptp(state[:, 0]))
+    for fn, direction in (("shorten", (1.0, 0.0, 0.0)), ("thin", (0.0, 1.0, 0.0))):
+        m = Modification(0, fn, direction, 1.0)  # asks for half the width along x at once
+        g = grasp_for(m, state, apply_modification(state[None], m)[0], z_min=0.0101)
+        assert g.d == pytest.approx(MIN_SQUEEZE * width) and abs(math.remainder(g.rz, math.pi)) < 1e-6
+    gentle = Modification(0, "shorten", (1.0, 0.0, 0.0), 0.25)  # 12.5% narrower: the sub-goal's own width
+    g = grasp_for(gentle, state, apply_modification(state[None], gentle)[0], z_min=0.0101)
+    assert g.d == pytest.approx(0.875 * width, rel=0.02)
+
+
+def test_grasp_check_refuses_a_squeeze_whose_plates_push_clay_across_a_gap():
+    from pipeline.geometry.modify import Modification, apply_modification
+    from pipeline.subgoal.grasp_check import swept_extent
+    from pipeline.subgoal.search import expected_effect
+
+    rng = np.random.default_rng(2)
+    a, b = _ball_cluster(rng, centre=(0.0, -0.011)), _ball_cluster(rng, centre=(0.0, 0.011))  # a 4 mm gap in y
+    m = Modification(0, "shorten", (0.0, 1.0, 0.0), 0.25)
+    g = Grasp(0.0, float(a[:, 1].mean()), 0.0101, math.pi / 2, 0.8 * float(np.ptp(a[:, 1])))
+    assert check_grasp(g, a, expected_effect(a, m)) is None  # the ball alone
+    lo, hi = swept_extent(np.concatenate([a, b]), g)
+    assert hi - lo > float(np.ptp(a[:, 1])) + 0.015  # the plate closing from +40 mm pushes the other ball
+    why = check_grasp(g, a, expected_effect(a, m), clay=np.concatenate([a, b]))
+    assert why is not None and "sweep" in why
+    far = _ball_cluster(rng, centre=(0.0, 0.045))  # beyond the plates' opening: not pushed
+    assert check_grasp(g, a, expected_effect(a, m), clay=np.concatenate([a, far])) is None
+    assert apply_modification(a[None], m).shape == (1, 256, 3)

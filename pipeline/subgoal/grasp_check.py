@@ -9,10 +9,12 @@ its cluster (state S, sub-goal G, both (P, 3) metres):
   than pushing it aside with one fingertip;
 - extent: the fingertips close to no less than MIN_D_SHARE of the sub-goal cluster's extent along the
   closing axis (the sub-goal asks for that width, not a pinch through it);
-- isolation (with the whole clay): the clay the fingertip plates sweep (the run through the grasp
-  point along the closing axis, within half a plate width across it and half a plate height about z)
-  is no wider than the cluster by more than ISOLATION_MARGIN, so the squeeze acts on the sub-goal's
-  cluster and not on the clay around it (a chair's whole seat, a column's other arm);
+- isolation (with the whole clay): the clay the fingertip plates push (all of it within half a plate
+  width of the closing axis, half a plate height of z and half the full opening of the grasp point:
+  the plates open just clear of the clay and close on everything between) spans no more than the
+  cluster plus ISOLATION_MARGIN along the axis, so the squeeze acts on the sub-goal's cluster and not
+  on the clay around it (a chair's whole seat, a column's other half: a run that merely looks
+  separate, across a gap between two balls, is pushed all the same);
 - direction: a squeeze narrows clay along its closing axis, so the closing axis must lie within
   MAX_ANGLE of the horizontal direction the sub-goal narrows the cluster most: the eigenvector of the
   smallest eigenvalue of cov_xy(G) - cov_xy(S) (thin across a direction, shorten along it and
@@ -34,7 +36,7 @@ MAX_ANGLE = math.radians(30.0)
 MIN_D_SHARE = 0.6
 ISOLATION_MARGIN = 0.006  # m
 PLATE = (0.02, 0.02)  # m, fingertip plate width and height (the simulator's; a robot passes its own)
-RUN_GAP = 0.003  # m: gaps in the swept clay wider than this end its run (another part of the shape)
+OPEN_WIDTH = 0.08  # m, the fingertips' full opening (the simulator's; a robot passes its own)
 ISOTROPIC = 0.25  # eigenvalue gap under this share of the largest |eigenvalue|: no preferred direction
 
 
@@ -51,13 +53,20 @@ def narrowing_direction(state: np.ndarray, goal: np.ndarray) -> np.ndarray | Non
     return v[:, 0]
 
 
-def swept_run(clay: np.ndarray, grasp: Grasp, plate: tuple[float, float] = PLATE) -> tuple[float, float] | None:
-    """The contiguous run (start, end), m along the closing axis from the grasp point, of the clay (M, 3)
-    in the slab the fingertip plates sweep; None when no clay is in it near the grasp point."""
-    from pipeline.geometry.runs import axis_run
-
-    return axis_run(clay, (grasp.x, grasp.y, grasp.z), grasp.rz, across=plate[0] / 2, height=plate[1] / 2,
-                    gap=RUN_GAP)
+def swept_extent(clay: np.ndarray, grasp: Grasp, plate: tuple[float, float] = PLATE,
+                 open_width: float = OPEN_WIDTH) -> tuple[float, float] | None:
+    """(first, last), m along the closing axis from the grasp point, of the clay (M, 3) the closing plates
+    push: in the slab they sweep (half a plate width across the axis, half a plate height about z) and
+    within half the opening of the grasp point (the plates open just clear of the clay there and close
+    on everything between); None when the slab holds no clay."""
+    u = np.array([math.cos(grasp.rz), math.sin(grasp.rz), 0.0])
+    v = np.array([-u[1], u[0], 0.0])
+    rel = np.asarray(clay, np.float64) - np.array([grasp.x, grasp.y, grasp.z])
+    t = rel @ u
+    inside = (np.abs(rel @ v) < plate[0] / 2) & (np.abs(rel[:, 2]) < plate[1] / 2) & (np.abs(t) < open_width / 2)
+    if not inside.any():
+        return None
+    return float(t[inside].min()), float(t[inside].max())
 
 
 def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray, clay: np.ndarray | None = None,
@@ -90,7 +99,7 @@ def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray, clay: np.ndar
             return (f"the closing axis is {math.degrees(angle):.0f} degrees from the direction the sub-goal "
                     f"narrows the cluster (at most {math.degrees(MAX_ANGLE):.0f})")
     if clay is not None:
-        run = swept_run(clay, grasp, plate)
+        run = swept_extent(clay, grasp, plate)
         if run is not None and (run[1] - run[0]) > float(np.ptp(t)) + ISOLATION_MARGIN:
             return (f"the plates would sweep {(run[1] - run[0]) * 1000:.1f} mm of clay along the closing axis, "
                     f"the cluster is {float(np.ptp(t)) * 1000:.1f} mm: the squeeze would move the clay around it")

@@ -4,8 +4,11 @@ action model is measured against, chosen with ``TrialConfig.grasps = "rule"``.
 For cluster c (state S, sub-goal G, both (P, 3) metres) the fingertips close at S's centroid (x, y),
 at its centroid's height (no lower than the world's lowest grasp), along the horizontal direction
 the modification narrows the cluster, to the width it asks for there:
-- thin across a direction v: along v's horizontal perpendicular, to G's extent along it;
-- shorten along a horizontal u: along u, to G's extent along u;
+- thin across a direction v: along v's horizontal perpendicular, to G's extent along it, but no
+  narrower than MIN_SQUEEZE of S's extent there;
+- shorten along a horizontal u: along u, to G's extent along u, no narrower than MIN_SQUEEZE of S's
+  (a sculptor narrows clay in steps: a stack squeezed to half its width at once buckles, as a
+  column did at `ci`, seed 1: 136% farther from its goal after one such squeeze);
 - lengthen along a horizontal u: across u, to S's extent across u shrunk by the length gained (clay
   keeps its volume: a squeeze across is what makes it longer);
 - lengthen along z (taller): along S's wider horizontal axis (the clay keeps its footprint's shape,
@@ -22,6 +25,8 @@ import numpy as np
 
 from pipeline.geometry.modify import GROW, Modification
 from pipeline.world.base import ACTION_BOUNDS, Grasp, wrap_rz
+
+MIN_SQUEEZE = 0.7  # thin and shorten: fingertips close to no less than this share of the cluster's width
 
 
 def _extent(points: np.ndarray, axis: np.ndarray) -> float:
@@ -44,10 +49,10 @@ def grasp_for(mod: Modification, state: np.ndarray, goal: np.ndarray, z_min: flo
     u = d_vec[:2] / horizontal if horizontal > 1e-6 else None
     if mod.function == "thin" and u is not None:
         axis = np.array([-u[1], u[0]])
-        width = _extent(goal, axis)
+        width = max(_extent(goal, axis), MIN_SQUEEZE * _extent(s, axis))
     elif mod.function == "shorten" and u is not None:
         axis = u
-        width = _extent(goal, axis)
+        width = max(_extent(goal, axis), MIN_SQUEEZE * _extent(s, axis))
     elif mod.function == "lengthen" and u is not None:
         axis = np.array([-u[1], u[0]])
         width = _extent(s, axis) / (1.0 + GROW * float(mod.weight))
