@@ -42,15 +42,15 @@ MIN_PIECE_BALLS = 0.1  # a piece holds at least this share of one ball's particl
 
 def measure_trial(trial: str | Path) -> dict:
     """Replay a finished trial in a fresh world and measure it on the particles: {"placed_mm", "final_mm",
-    "gain_pct", "pieces_n", "actions_n", "trial_s"} (module docstring)."""
+    "gain_pct", "pieces_n", "actions_n", "model_grasps_n", "rule_grasps_n", "presses_n", "trial_s"} (module
+    docstring)."""
     import numpy as np
 
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.pieces import count_pieces, rest_link
-    from pipeline.runner.steps import recorded_actions
     from pipeline.runner.trial import config_of_trial, make_world
     from pipeline.trial import TrialReader
-    from pipeline.world.actions import execute
+    from pipeline.world.actions import execute, recorded
 
     reader = TrialReader(trial)
     goal = reader.goal_cloud()
@@ -59,7 +59,8 @@ def measure_trial(trial: str | Path) -> dict:
     goal = np.asarray(goal, np.float64)
     cfg = config_of_trial(trial)
     world = make_world(cfg)
-    actions = recorded_actions(trial)
+    steps = reader.steps()
+    actions = [recorded(s.action) for s in steps]
     n_place = sum(a["kind"] == "place" for a in actions)
     placed = None
     for i, a in enumerate(actions):
@@ -70,7 +71,7 @@ def measure_trial(trial: str | Path) -> dict:
     final = chamfer(parts, goal)
     vol = world.config.particle_volume
     pieces = count_pieces(parts, rest_link(vol), min_points=max(1, round(MIN_PIECE_BALLS * world.config.particles_per_ball)))
-    chosen = [str(s.action.get("chosen_by") or "") for s in reader.steps() if s.action.get("kind") == "grasp"]
+    chosen = [str(s.action.get("chosen_by") or "") for s in steps if s.action.get("kind") == "grasp"]
     return {"placed_mm": placed * 1000, "final_mm": final * 1000, "gain_pct": 100.0 * (1.0 - final / placed),
             "pieces_n": pieces, "actions_n": len(actions) - n_place,
             "model_grasps_n": sum(c.startswith("action model") for c in chosen),

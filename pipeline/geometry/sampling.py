@@ -65,3 +65,16 @@ def resample_to(points, n: int, rng: np.random.Generator, *, jitter: float = PAD
     order = farthest_point_sampling(p, len(p), start=int(rng.integers(len(p))))
     extra = p[rng.integers(len(p), size=n - len(p))] + rng.normal(0.0, jitter, size=(n - len(p), 3))
     return np.concatenate([p[order], extra]).astype(np.float32)
+
+
+def sampling_step(points, quantile: float = 0.5) -> float:
+    """A cloud's (P, 3) sampling step, metres: the ``quantile`` of its points' nearest-neighbour
+    distances (0.5: the typical step; 0.9: the coarsest steps, where an uneven sample is sparse);
+    0 for fewer than two points."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, np.float64)
+    if len(pts) < 2:
+        return 0.0
+    d, _ = cKDTree(pts).query(pts, k=2)
+    return float(np.quantile(d[:, 1], quantile))

@@ -69,7 +69,7 @@ class BatchConfig:
     llm_options: dict = field(default_factory=dict)  # pipeline trials: backend options
     prior: str = "templates"  # text-to-shape prior
     action_model: str | None = None  # pipeline trials: grasp model checkpoint
-    grasps: str = TrialConfig.grasps  # pipeline trials: grasps from the action 'model' or the geometric 'rule'
+    grasps: str = TrialConfig.grasps  # pipeline trials: grasps from the 'model', the 'rule', or 'model_or_rule'
     max_refine_steps: int = TrialConfig.max_refine_steps  # refinement actions at most, every trial
     oracle_candidates: int = TrialConfig.oracle_candidates  # oracle trials: candidate grasps per refinement step
     oracle_presses: int = TrialConfig.oracle_presses  # oracle trials: candidate presses per refinement step

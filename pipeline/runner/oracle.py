@@ -88,13 +88,9 @@ class SearchObjective:
 
 def point_spacing(points: np.ndarray) -> float:
     """Median nearest-neighbour distance of a cloud (M, 3), metres: its sampling step."""
-    from scipy.spatial import cKDTree
+    from pipeline.geometry.sampling import sampling_step
 
-    pts = np.asarray(points, np.float64)
-    if len(pts) < 2:
-        return 0.0
-    d, _ = cKDTree(pts).query(pts, k=2)
-    return float(np.median(d[:, 1]))
+    return sampling_step(points, 0.5)
 
 
 def run_interval(points: np.ndarray, point: np.ndarray, rz: float, spacing: float,

@@ -247,15 +247,20 @@ def refine_stage(cfg: TrialConfig, writer: TrialWriter, rec: StepRecorder,
             after = {k: d.details[k] for k in ("cluster", "cd_to_subgoal_before", "objective_before",
                                                 "objective_expected") if k in d.details}
             if d.goal_cluster is not None:
-                c = int(d.details["cluster"])
-                mapping = obs.perceived.from_previous  # cluster indices may permute between steps
-                now = int(mapping[c]) if mapping is not None else c
+                now = cluster_now(obs.perceived, int(d.details["cluster"]))
                 after["cd_to_subgoal_after"] = float(chamfer(obs.perceived.clusters[now], d.goal_cluster))
             writer.event("refine", iteration=it, outcome=record["kind"], step=rec.next_step, **after)
             if on_step:
                 on_step(rec.next_step, {"kind": record["kind"]})
             rec.next_step += 1
     rec.finish()
+
+
+def cluster_now(perceived, cluster: int) -> int:
+    """The index, in this observation's ``perceived`` clusters, of the previous observation's cluster
+    ``cluster`` (cluster indices may permute between steps: ``from_previous``)."""
+    mapping = perceived.from_previous
+    return int(mapping[cluster]) if mapping is not None else int(cluster)
 
 
 MAX_SUBGOAL_ASKS = 3  # sub-goal requests per iteration while the robot cannot make what is proposed
@@ -265,7 +270,7 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.modify import apply_modification
     from pipeline.subgoal import generate_subgoal
-    from pipeline.subgoal.grasp_check import check_grasp
+    from pipeline.subgoal.grasp_check import OPEN_WIDTH, PLATE, check_grasp
     from pipeline.subgoal.grasp_rule import grasp_for
     from pipeline.subgoal.press_rule import press_for_flatten
     from pipeline.subgoal.search import expected_effect
@@ -278,8 +283,9 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
     trial_goal(cfg, writer, plan["cells"])  # for evaluation only: the reasoner never sees it
     rec = coarse_stage(cfg, writer, timings, plan["cells"], on_step)
     limits = world_limits(rec.world)
-    gripper_cfg = getattr(getattr(rec.world, "config", None), "gripper", None)
-    plate = (gripper_cfg.plate_width, gripper_cfg.plate_height) if gripper_cfg is not None else (0.02, 0.02)
+    gripper_cfg = getattr(getattr(rec.world, "config", None), "gripper", None)  # a robot without one: the check's
+    plate = (gripper_cfg.plate_width, gripper_cfg.plate_height) if gripper_cfg is not None else PLATE
+    open_width = gripper_cfg.open_width if gripper_cfg is not None else OPEN_WIDTH
     predictor = None
     clay = None
 
@@ -308,7 +314,7 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
                 else:
                     grasp, by = grasp_model().predict_grasp(clusters, goal, c), "action model"
                 grasp = clamp_grasp(grasp, limits)[0]
-            why = check_grasp(grasp, clusters[c], effect, clay=clay, plate=plate)
+            why = check_grasp(grasp, clusters[c], effect, clay=clay, plate=plate, open_width=open_width)
             if why is None:
                 info = {"chosen_by": f"{by} (checked: pipeline.subgoal.grasp_check)"}
                 return grasp, ({**info, "rejected_grasps": tried} if tried else info)
@@ -325,8 +331,7 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
         unavailable: list[dict] = []
         rejected: list[dict] = []
         if last:  # an action that left its cluster no closer to its sub-goal is not asked for again at once
-            mapping = per.from_previous  # cluster indices may permute between steps
-            now = int(mapping[last["cluster"]]) if mapping is not None else last["cluster"]
+            now = cluster_now(per, last["cluster"])
             if float(chamfer(clusters[now], last["goal"])) >= last["before"]:
                 unavailable.append({**last["modification"], "cluster": now})
                 writer.event("modification_ineffective", iteration=it, modification=unavailable[-1],

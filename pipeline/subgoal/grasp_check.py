@@ -70,9 +70,10 @@ def swept_extent(clay: np.ndarray, grasp: Grasp, plate: tuple[float, float] = PL
 
 
 def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray, clay: np.ndarray | None = None,
-                plate: tuple[float, float] = PLATE) -> str | None:
+                plate: tuple[float, float] = PLATE, open_width: float = OPEN_WIDTH) -> str | None:
     """None when ``grasp`` can make the change from cluster ``state`` to ``goal`` (module docstring), else
-    the reason it cannot, in one line. ``clay``: all the clay's points (M, 3), for the isolation check."""
+    the reason it cannot, in one line. ``clay``: all the clay's points (M, 3), for the isolation check;
+    ``plate`` (width, height) and ``open_width``, m: the gripper's."""
     s = np.asarray(state, np.float64)
     centre = s[:, :2].mean(0)
     radius = float(np.hypot(*(s[:, :2] - centre).T).max())
@@ -99,7 +100,7 @@ def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray, clay: np.ndar
             return (f"the closing axis is {math.degrees(angle):.0f} degrees from the direction the sub-goal "
                     f"narrows the cluster (at most {math.degrees(MAX_ANGLE):.0f})")
     if clay is not None:
-        run = swept_extent(clay, grasp, plate)
+        run = swept_extent(clay, grasp, plate, open_width)
         if run is not None and (run[1] - run[0]) > float(np.ptp(t)) + ISOLATION_MARGIN:
             return (f"the plates would sweep {(run[1] - run[0]) * 1000:.1f} mm of clay along the closing axis, "
                     f"the cluster is {float(np.ptp(t)) * 1000:.1f} mm: the squeeze would move the clay around it")

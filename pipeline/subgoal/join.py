@@ -19,7 +19,7 @@ import numpy as np
 from pipeline.geometry.modify import Modification
 from pipeline.world.base import CELL_SIZE
 
-from .search import GROUND_CROP, PieceCounter, _key
+from .search import PieceCounter, _key, support_height, top_height
 
 JOIN_WEIGHT = 1.0
 
@@ -31,16 +31,11 @@ def join_modifications(clusters: np.ndarray, template: np.ndarray, *, exclude=()
     ``exclude`` (modifications, or their dicts) is proposed."""
     from scipy.spatial import cKDTree
 
-    from pipeline.geometry.pieces import piece_labels
-
     cl = np.asarray(clusters, np.float64)
     k, p, _ = cl.shape
     tmpl = np.asarray(template, np.float64)
-    counter = PieceCounter(cl)
     pts = cl.reshape(-1, 3)
-    labels = piece_labels(pts, counter.link)
-    sizes = np.bincount(labels)
-    real = sizes >= counter.min_points
+    labels, real = PieceCounter(cl).labels(pts)
     if int(real.sum()) <= PieceCounter(tmpl)(tmpl):
         return []
     skip = {_key(m if isinstance(m, Modification) else Modification.from_dict(m)) for m in exclude}
@@ -62,9 +57,7 @@ def join_modifications(clusters: np.ndarray, template: np.ndarray, *, exclude=()
             continue  # the other piece is straight above or below: a squeeze cannot reach it
         u = v / float(np.hypot(*v))
         across = float(np.ptp(cl[c, :, :2] @ np.array([-u[1], u[0]])))
-        floor = float(cl[c, :, 2].min())
-        height = float(np.quantile(cl[c, :, 2], 0.9)) - (0.0 if floor < GROUND_CROP else floor)
-        if height > across:
+        if top_height(cl[c]) - support_height(cl[c]) > across:
             continue
         mod = Modification(cluster=c, function="lengthen", direction=(float(u[0]), float(u[1]), 0.0),
                            weight=float(weight))

@@ -77,11 +77,9 @@ def expected_effect(cluster: np.ndarray, mod: Modification) -> np.ndarray:
             out[:, :2] += np.outer((f - 1.0) * t, axis)
 
     if mod.function == "flatten":
-        # the clay spreads by the height it loses, counted from what it rests on: the table for a cluster
-        # whose perceived floor is within GROUND_CROP of it (perception crops the table's few millimetres)
-        ground = 0.0 if floor0 < GROUND_CROP else floor0
-        top0 = float(np.quantile(np.asarray(cluster)[:, 2], TOP_QUANTILE)) - ground
-        top1 = float(np.quantile(out[:, 2], TOP_QUANTILE)) - ground
+        # the clay spreads by the height it loses, counted from what it rests on (support_height)
+        ground = support_height(cluster)
+        top0, top1 = top_height(cluster) - ground, top_height(out) - ground
         scale_xy(float(np.sqrt(top0 / max(top1, 1e-3 * max(top0, 1e-9)))) if top0 > 0 else 1.0)
     elif mod.function == "thin" or (mod.function == "shorten" and horizontal):
         out[:, 2] = floor + (out[:, 2] - floor) / max(1.0 - SHRINK * w, 1e-3)
@@ -95,30 +93,40 @@ def expected_effect(cluster: np.ndarray, mod: Modification) -> np.ndarray:
     return out
 
 
-def sampling_step(points: np.ndarray) -> float:
-    """The 90th percentile nearest-neighbour distance of a cloud (M, 3), metres: its coarsest sampling step."""
-    from scipy.spatial import cKDTree
+def support_height(cluster: np.ndarray) -> float:
+    """What a perceived cluster (P, 3) rests on, m: the table for a cluster whose lowest point is within
+    GROUND_CROP of it (perception crops the table's few millimetres), else its own lowest point."""
+    floor = float(np.asarray(cluster)[:, 2].min())
+    return 0.0 if floor < GROUND_CROP else floor
 
-    pts = np.asarray(points, np.float64)
-    if len(pts) < 2:
-        return 0.0
-    d, _ = cKDTree(pts).query(pts, k=2)
-    return float(np.quantile(d[:, 1], 0.9))
+
+def top_height(points: np.ndarray) -> float:
+    """A cloud's (P, 3) top, m: its TOP_QUANTILE height (perceived points scatter above the surface)."""
+    return float(np.quantile(np.asarray(points)[:, 2], TOP_QUANTILE))
 
 
 class PieceCounter:
-    """Counts the pieces of perceived clay (M, 3): parts linked within LINK_STEPS sampling steps of the
-    clay as perceived when the counter is made, ignoring parts under MIN_PIECE_SHARE of the points."""
+    """Counts the pieces of perceived clay (M, 3): parts linked within LINK_STEPS sampling steps (the
+    90th percentile nearest-neighbour distance) of the clay as perceived when the counter is made,
+    ignoring parts under MIN_PIECE_SHARE of the points."""
 
     def __init__(self, clay: np.ndarray):
+        from pipeline.geometry.sampling import sampling_step
+
         pts = np.asarray(clay, np.float64).reshape(-1, 3)
-        self.link = max(LINK_STEPS * sampling_step(pts), 1e-4)
+        self.link = max(LINK_STEPS * sampling_step(pts, 0.9), 1e-4)
         self.min_points = max(1, int(round(MIN_PIECE_SHARE * len(pts))))
 
-    def __call__(self, points: np.ndarray) -> int:
-        from pipeline.geometry.pieces import count_pieces
+    def labels(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(labels (M,) of ``points`` (..., 3) flattened: pipeline.geometry.pieces.piece_labels, (n_labels,)
+        bool: which labels are pieces, not noise)."""
+        from pipeline.geometry.pieces import piece_labels
 
-        return count_pieces(np.asarray(points, np.float64).reshape(-1, 3), self.link, self.min_points)
+        labels = piece_labels(np.asarray(points, np.float64).reshape(-1, 3), self.link)
+        return labels, np.bincount(labels) >= self.min_points
+
+    def __call__(self, points: np.ndarray) -> int:
+        return int(self.labels(points)[1].sum())
 
 
 def _key(mod: Modification) -> tuple:
