@@ -171,7 +171,7 @@ def _hold_lock(root: str, ready, release) -> None:  # in a child process: hold t
         release.wait(30)
 
 
-def test_a_second_writer_of_a_trial_fails_at_once_and_touches_nothing(tmp_path):
+def test_a_second_writer_of_a_trial_fails_at_once_and_touches_nothing(tmp_path, capsys):
     import multiprocessing
 
     from pipeline.runner.batch import run_job
@@ -190,6 +190,9 @@ def test_a_second_writer_of_a_trial_fails_at_once_and_touches_nothing(tmp_path):
         res = run_job({"name": "t", "config": cfg.__dict__ | {}, "out": str(root)})
         assert res["status"] == "busy" and str(holder.pid) in res["reason"]
         assert sorted(p.name for p in root.iterdir()) == [".lock"]  # nothing written beside the lock
+        assert main(["run", "--prompt", "line", "--preset", "ci", "--out", str(root), "--max-refine-steps", "0"]) == 2
+        assert f"pid {holder.pid}" in capsys.readouterr().err  # one line, exit 2
+        assert sorted(p.name for p in root.iterdir()) == [".lock"]
     finally:
         release.set()
         holder.join(30)

@@ -12,11 +12,13 @@ import contextlib
 import os
 from pathlib import Path
 
+from pipeline.common.errors import InputError
+
 LOCK_FILE = ".lock"
 
 
-class TrialBusy(RuntimeError):
-    """Another process holds the trial folder's lock."""
+class TrialBusy(InputError):
+    """Another process holds the trial folder's lock (the CLI exits 2 with the one-line reason)."""
 
 
 @contextlib.contextmanager
@@ -34,8 +36,8 @@ def trial_lock(root: str | Path):
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-            raise TrialBusy(f"{root}: another process (pid {holder}) is writing this trial; "
-                            f"wait for it or stop it (lock {path})") from None
+            raise TrialBusy(f"another process (pid {holder}) is writing this trial; wait for it or stop it "
+                            f"(lock {path})", file=str(root)) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         yield path
