@@ -21,6 +21,7 @@ BENCHMARKS = {
     "eval": "bench.bench_eval",
     "trial": "bench.bench_trial",
     "shapes": "bench.bench_shapes",
+    "prompts": "bench.bench_prompts",
 }
 
 
@@ -38,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="bench/results", help="folder for the result JSON (default bench/results)")
     p.add_argument("--seeds", help="shapes: seeds of the trials, e.g. 0,1 or 0-2 (default 0)")
     p.add_argument("--workers", type=int, help="shapes: trials at once, local processes (default 2)")
-    p.add_argument("--work", help="shapes: folder of the trials, reused when run again (default runs/bench-shapes/PRESET)")
+    p.add_argument("--work", help="shapes, prompts: folder of the trials, reused when run again (default runs/bench-NAME/PRESET)")
     p.set_defaults(func=_run)
 
 

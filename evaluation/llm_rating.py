@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 CLUSTERS_SHAPE = (10, 50, 3)
+RATING_REPLY_TOKENS = 256  # context kept free for the rating reply when the clusters are fitted to it
 
 
 @dataclass
@@ -79,10 +80,10 @@ def rate_clusters(shape: str, clusters_llm: np.ndarray | None, backend, backend_
         return RatingResult(False, backend_name, None,
                             f"clusters_llm must be {CLUSTERS_SHAPE}, the trial has {arr.shape}", 0)
     try:
+        from pipeline.llm.forms import PromptDoesNotFit, ask_fitted
         from pipeline.llm.requests import rating_request
     except ImportError as e:
         return RatingResult(False, backend_name, None, f"pipeline.llm.requests is not available ({e})", 0)
-    request = rating_request(shape, arr)
     log_lines: list[Any] = []
 
     def log(*args, **kwargs):
@@ -91,12 +92,16 @@ def rate_clusters(shape: str, clusters_llm: np.ndarray | None, backend, backend_
 
     t0 = time.perf_counter()
     try:
-        reply = backend.ask(request, log=log)
+        reply, fitted = ask_fitted(lambda form: rating_request(shape, arr, form=form), backend, RATING_REPLY_TOKENS,
+                                   log=log)
+    except PromptDoesNotFit as e:  # the backend's context cannot hold even the summary form: recorded, not sent
+        return RatingResult(False, backend_name, None, str(e), 0, [{"role": "rating", "log": _plain(log_lines)}])
     except Exception as e:  # a backend must not crash scoring; record why
         return RatingResult(False, backend_name, None, f"backend raised {type(e).__name__}: {e}", 0,
-                            [{"role": request.role, "prompt": request.prompt, "log": _plain(log_lines)}])
+                            [{"role": "rating", "log": _plain(log_lines)}])
+    request = fitted.request
     exchange = {"role": request.role, "prompt": request.prompt, "raw": list(reply.raw or []),
-                "ok": bool(reply.ok), "value": reply.value, "log": _plain(log_lines),
+                "ok": bool(reply.ok), "value": reply.value, "log": _plain(log_lines), "prompt_fit": fitted.to_dict(),
                 "seconds": round(time.perf_counter() - t0, 4)}
     attempts = int(reply.attempts or 0)
     if not reply.ok or not isinstance(reply.value, dict):

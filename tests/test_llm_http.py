@@ -23,12 +23,28 @@ class Replayer:
     def __init__(self):
         self.queue: list[tuple[int, object, float]] = []
         self.requests: list[dict] = []
+        self.probes: list[str] = []  # paths of requests that were not chat completions
         replayer = self
 
         class Handler(BaseHTTPRequestHandler):
+            def _not_found(self):
+                data = b'{"error": "not found"}'
+                self.send_response(404)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+            def do_GET(self):  # the backends' context probes (/props, /v1/models): a server without them
+                replayer.probes.append(self.path)
+                self._not_found()
+
             def do_POST(self):
                 n = int(self.headers.get("Content-Length") or 0)
                 body = json.loads(self.rfile.read(n) or b"{}")
+                if not self.path.endswith(("/chat/completions", ":generateContent")):  # Ollama's /api/show, /tokenize
+                    replayer.probes.append(self.path)
+                    return self._not_found()
                 replayer.requests.append({"path": self.path, "headers": {k.lower(): v for k, v in self.headers.items()}, "body": body})
                 status, payload, delay = replayer.queue.pop(0) if replayer.queue else (500, {"error": "empty"}, 0)
                 if delay:

@@ -12,8 +12,18 @@ from .base import BackendError
 
 def post_json(url: str, body: dict, headers: dict | None = None, timeout: float = 60.0) -> dict:
     """POST ``body`` as JSON to ``url``; return the decoded JSON response object."""
-    data = json.dumps(body).encode()
-    req = urllib.request.Request(url, data=data, method="POST",
+    return request_json(url, body, headers, timeout)
+
+
+def get_json(url: str, headers: dict | None = None, timeout: float = 5.0) -> dict:
+    """GET ``url``; return the decoded JSON response object."""
+    return request_json(url, None, headers, timeout)
+
+
+def request_json(url: str, body: dict | None, headers: dict | None = None, timeout: float = 60.0) -> dict:
+    """POST ``body`` as JSON (GET when it is None) to ``url``; the decoded JSON object, or a BackendError."""
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(url, data=data, method="GET" if body is None else "POST",
                                  headers={"Content-Type": "application/json", **(headers or {})})
     try:
         with urllib.request.urlopen(req, timeout=timeout) as resp:

@@ -23,6 +23,7 @@ from typing import Callable
 from pipeline.common.io import write_json
 
 from .extract import extract_json
+from .tokens import UNKNOWN, ContextBudget, estimate_tokens, messages_text_tokens
 from .validate import validate_reply
 
 ROLES = ("assistance", "planner", "removal", "termination", "subgoal", "rating")
@@ -30,8 +31,19 @@ ROLES = ("assistance", "planner", "removal", "termination", "subgoal", "rating")
 LogFn = Callable[[dict], None]
 
 
+MIN_REPLY_TOKENS = 256  # a request is sent only with room for at least this many reply tokens (or max_tokens)
+
+
 class BackendError(Exception):
     """A transport failure (timeout, connection refused, HTTP error, bad envelope). Caught by ``ask``."""
+
+
+class ContextExceeded(BackendError):
+    """The server refused the request as longer than its context, and named that context (``tokens``)."""
+
+    def __init__(self, message: str, tokens: int):
+        super().__init__(message)
+        self.tokens = int(tokens)
 
 
 @dataclass
@@ -76,6 +88,7 @@ class LLMReply:
     attempts: int
     reason: str | None = None
     cached: bool = False
+    not_sent: bool = False  # the request could not fit the backend's known context, so it was never sent
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "value": self.value, "raw": list(self.raw), "attempts": self.attempts,
@@ -133,17 +146,26 @@ class LLMBackend:
 
     max_retries: extra attempts after the first invalid reply (total attempts = 1 + max_retries).
     cache_dir: folder of the reply cache; a hit returns the stored reply without calling the model.
+    context: the model's context in tokens (prompt and reply together) when the user knows it; else the
+    backend asks its server (``_query_context``) or stays unknown. A request that a known context
+    cannot hold is never sent; one that fits gets ``max_tokens`` cut to the room left.
     """
 
     name = "base"
     is_llm = True  # False for the rule-based reasoner
+    max_tokens = 1024  # reply tokens asked for; backends with a max_tokens option set it
 
-    def __init__(self, model: str = "", *, max_retries: int = 2, cache_dir: str | Path | None = None):
+    def __init__(self, model: str = "", *, max_retries: int = 2, cache_dir: str | Path | None = None,
+                 context: int | None = None):
         self.model = str(model)
         if int(max_retries) < 0:
             raise ValueError("max_retries must be 0 or more")
+        if context is not None and int(context) < 1:
+            raise ValueError("context must be a positive number of tokens")
         self.max_retries = int(max_retries)
         self.cache = ReplyCache(cache_dir) if cache_dir else None
+        self._budget: ContextBudget | None = (ContextBudget(int(context), "option context")
+                                              if context is not None else None)
         self.calls = 0  # model calls made (cache hits excluded)
         self.tokens_out = 0  # completion tokens reported by the server, where it reports them
         self.tokens_in = 0  # prompt tokens reported by the server, where it reports them
@@ -157,9 +179,70 @@ class LLMBackend:
         """
         raise NotImplementedError
 
+    def _query_context(self) -> ContextBudget | None:
+        """The context the backend itself reports (a server endpoint, a loaded model), or None."""
+        return None
+
+    def _tokenize_count(self, text: str) -> int | None:
+        """Tokens of ``text`` by the model's own tokenizer, or None where the backend has none."""
+        return None
+
     # --- shared -------------------------------------------------------------------------------
     def describe(self) -> dict:
         return {"backend": self.name, "model": self.model, "is_llm": self.is_llm}
+
+    def context_budget(self) -> ContextBudget:
+        """The context this backend holds: the ``context`` option, else what it reports (asked once), else unknown."""
+        if self._budget is None:
+            try:
+                self._budget = self._query_context() or UNKNOWN
+            except Exception:  # a probe that fails leaves the context unknown; it never takes a trial down
+                self._budget = UNKNOWN
+        return self._budget
+
+    def learn_context(self, tokens: int, source: str) -> None:
+        """Record a context the server revealed (e.g. in a "request too long" error)."""
+        self._budget = ContextBudget(int(tokens), source)
+
+    def count_tokens(self, messages: list[dict]) -> tuple[int, str]:
+        """Tokens that chat ``messages`` take, and how they were counted ("tokenizer" or "estimate")."""
+        texts = [str(m.get("content", "")) for m in messages]
+        try:
+            exact = [self._tokenize_count(t) for t in texts]
+        except Exception:
+            exact = [None]
+        if all(isinstance(n, int) for n in exact):
+            counts = iter(exact)
+            return messages_text_tokens(messages, lambda _t: next(counts)), "tokenizer"
+        return messages_text_tokens(messages, estimate_tokens), "estimate"
+
+    def _fit_messages(self, messages: list[dict], request: LLMRequest, attempt: int,
+                      reason: str | None) -> tuple[list[dict] | None, dict]:
+        """The messages to send at this attempt (a retry without the previous reply where the full one does
+        not fit) and their budget record; (None, record) when nothing fits the known context."""
+        budget = self.context_budget()
+        want = int(getattr(self, "max_tokens", 1024) or 1024)
+        floor = min(want, MIN_REPLY_TOKENS)
+        candidates = [messages]
+        if attempt and len(messages) > 1:  # shorter retries: the error without the previous reply, then shortened
+            for cut in (2000, 400):
+                candidates.append([{"role": "user", "content": request.prompt + "\n\n"
+                                    + retry_message((reason or "")[:cut])}])
+        record: dict = {"context_tokens": budget.tokens, "context_source": budget.source}
+        if not budget.known:  # nothing to fit: the cheap estimate is recorded, the tokenizer is not asked
+            return messages, {**record, "prompt_tokens": messages_text_tokens(messages, estimate_tokens),
+                              "token_count": "estimate", "max_tokens": want}
+        for msgs in candidates:
+            n, how = self.count_tokens(msgs)
+            record.update(prompt_tokens=n, token_count=how)
+            room = budget.tokens - n
+            if room >= floor:
+                return msgs, {**record, "max_tokens": min(want, room), "retry_form": "full" if msgs is messages
+                              else "without the previous reply"}
+        record["not_sent"] = (f"the request takes {record['prompt_tokens']} tokens ({record['token_count']}) and "
+                              f"its reply needs {floor}: more than the {budget.tokens}-token context "
+                              f"({budget.source}); not sent")
+        return None, record
 
     def _log(self, log: LogFn | None, record: dict) -> None:
         if log is None:
@@ -184,13 +267,22 @@ class LLMBackend:
         reason = None
         attempts = 0
         value = None
+        not_sent = refused = False
         for attempt in range(1 + self.max_retries):
+            to_send, budget = self._fit_messages(messages, request, attempt, reason)
+            if to_send is None:
+                reason, not_sent = budget["not_sent"], attempt == 0
+                self._log(log, {"type": "llm_request", "role": request.role, "attempt": attempt + 1, "sent": False,
+                                **budget})
+                break
             attempts = attempt + 1
-            self._log(log, {"type": "llm_request", "role": request.role, "attempt": attempts,
-                            "messages": messages if attempt else None, "prompt": request.prompt if not attempt else None})
+            self._log(log, {"type": "llm_request", "role": request.role, "attempt": attempts, "sent": True, **budget,
+                            "messages": to_send if attempt else None, "prompt": request.prompt if not attempt else None})
+            cap = budget["max_tokens"] if budget["context_tokens"] is not None else None
             t0 = time.perf_counter()
             try:
-                text = self._complete(messages, request)
+                text = (self._complete(to_send, request, max_tokens=cap) if cap is not None
+                        else self._complete(to_send, request))
                 if not isinstance(text, str):
                     raise BackendError(f"backend returned {type(text).__name__}, not text")
             except Exception as e:  # transport errors, and backend bugs, which must not crash a trial either
@@ -201,6 +293,10 @@ class LLMBackend:
                 raw.append("")
                 self._log(log, {"type": "llm_reply", "role": request.role, "attempt": attempts, "raw": "",
                                 "valid": False, "error": reason})
+                if isinstance(e, ContextExceeded):  # the same request cannot succeed; the caller may refit it
+                    self.learn_context(e.tokens, "the server's context error")
+                    refused = True
+                    break
                 continue  # retried with the same messages
             self.seconds += time.perf_counter() - t0
             self.calls += 1
@@ -219,12 +315,13 @@ class LLMBackend:
             reason = "; ".join(errors)[:2000]
             self._log(log, {"type": "llm_reply", "role": request.role, "attempt": attempts, "raw": text,
                             "valid": False, "error": reason})
-            messages = messages + [{"role": "assistant", "content": text[:4000]},
-                                   {"role": "user", "content": retry_message(reason)}]
-        reply = LLMReply(ok=value is not None, value=value, raw=raw, attempts=attempts,
-                         reason=None if value is not None else f"rejected after {attempts} attempt(s): {reason}")
+            messages = to_send + [{"role": "assistant", "content": text[:4000]},
+                                  {"role": "user", "content": retry_message(reason)}]
+        reply = LLMReply(ok=value is not None, value=value, raw=raw, attempts=attempts, not_sent=not_sent,
+                         reason=None if value is not None else (reason if not_sent else
+                                                                f"rejected after {attempts} attempt(s): {reason}"))
         self._log(log, {"type": "llm_result", "role": request.role, "cached": False, "key": key, **reply.to_dict()})
-        if self.cache is not None:
+        if self.cache is not None and not (not_sent or refused):  # a refit request may still get an answer
             self.cache.put(key, {"backend": self.name, "model": self.model, "role": request.role,
                                  "request_hash": request.request_hash(), "prompt": request.prompt,
                                  "schema": request.schema, "reply": reply.to_dict()})
@@ -242,5 +339,5 @@ def reply_from_cache_record(rec: dict) -> LLMReply:
     return _reply_from_record(rec)
 
 
-__all__ = ["ROLES", "LLMRequest", "LLMReply", "LLMBackend", "BackendError", "ReplyCache", "LogFn",
-           "retry_message"]
+__all__ = ["ROLES", "LLMRequest", "LLMReply", "LLMBackend", "BackendError", "ContextExceeded", "ReplyCache",
+           "LogFn", "retry_message", "MIN_REPLY_TOKENS"]

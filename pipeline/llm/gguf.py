@@ -8,12 +8,14 @@ from pipeline.common.errors import InputError
 
 from .base import BackendError, LLMBackend, LLMRequest
 from .schemas import grammar_schema
+from .tokens import ContextBudget
 
 
 class GGUFBackend(LLMBackend):
     """llama_cpp.Llama(model_path).create_chat_completion with a JSON response format and the schema.
 
-    model_path: the .gguf file the user gives. n_ctx: context length. seed: sampling seed.
+    model_path: the .gguf file the user gives. n_ctx: context length (the budget every request is
+    fitted to; prompts are counted by the model's own tokenizer). seed: sampling seed.
     """
 
     name = "gguf"
@@ -34,11 +36,17 @@ class GGUFBackend(LLMBackend):
         self.use_schema = bool(use_schema)
         self.llm = Llama(model_path=str(path), n_ctx=int(n_ctx), n_threads=n_threads, seed=int(seed), verbose=False)
 
-    def _complete(self, messages: list[dict], request: LLMRequest) -> str:
+    def _query_context(self) -> ContextBudget:
+        return ContextBudget(int(self.llm.n_ctx()), "the GGUF model's n_ctx")
+
+    def _tokenize_count(self, text: str) -> int:
+        return len(self.llm.tokenize(text.encode("utf-8"), add_bos=False, special=False))
+
+    def _complete(self, messages: list[dict], request: LLMRequest, max_tokens: int | None = None) -> str:
         fmt = {"type": "json_object", "schema": grammar_schema(request.schema)} if self.use_schema else {"type": "json_object"}
         try:
-            out = self.llm.create_chat_completion(messages=messages, response_format=fmt,
-                                                  temperature=self.temperature, max_tokens=self.max_tokens)
+            out = self.llm.create_chat_completion(messages=messages, response_format=fmt, temperature=self.temperature,
+                                                  max_tokens=self.max_tokens if max_tokens is None else int(max_tokens))
             usage = out.get("usage") or {}
             self.tokens_out += int(usage.get("completion_tokens") or 0)
             self.tokens_in += int(usage.get("prompt_tokens") or 0)

@@ -29,13 +29,21 @@ class ReplayBackend(LLMBackend):
     def describe(self) -> dict:
         return {**super().describe(), "replaying": self.source_backend, "cache_dir": str(self.cache.folder)}
 
-    def ask(self, request: LLMRequest, log: LogFn | None = None) -> LLMReply:
+    def _record(self, request: LLMRequest) -> dict | None:
         rec = None
         if self.source_backend and self.source_model is not None:
             rec = self.cache.get(request.cache_key(self.source_backend, self.source_model))
         if rec is None:
             rec = self.cache.find(request.request_hash(), self.source_backend, self.source_model)
-        if rec is None or "reply" not in rec:
+        return rec if rec is not None and "reply" in rec else None
+
+    def recorded(self, request: LLMRequest) -> bool:
+        """Whether this exact request has a recorded reply (so a fitted prompt replays in the recorded form)."""
+        return self._record(request) is not None
+
+    def ask(self, request: LLMRequest, log: LogFn | None = None) -> LLMReply:
+        rec = self._record(request)
+        if rec is None:
             reply = LLMReply(ok=False, value=None, raw=[], attempts=0,
                              reason=f"replay cache miss: no recorded reply for this {request.role} request "
                                     f"(request hash {request.request_hash()[:12]}) in {self.cache.folder}")

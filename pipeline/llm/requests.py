@@ -79,10 +79,10 @@ def _check_clusters(clusters_llm) -> np.ndarray:
     return arr
 
 
-def _clusters_text(arr: np.ndarray, units: str) -> str:
-    from pipeline.perception import clusters_to_text
+def _clusters_text(arr: np.ndarray, units: str, form) -> str:
+    from .forms import cluster_form
 
-    return clusters_to_text(arr.astype(np.float32), units=units)
+    return cluster_form(form).text(arr.astype(np.float32), units=units)
 
 
 def _units_text(units: str) -> str:
@@ -96,10 +96,12 @@ def _unavailable_note(unavailable: list[dict]) -> str:
             f"(choose others, or reply done): {json.dumps(unavailable)}\n")
 
 
-def subgoal_request(shape: str, clusters_llm, units: str = "mm", unavailable: list[dict] | None = None) -> LLMRequest:
+def subgoal_request(shape: str, clusters_llm, units: str = "mm", unavailable: list[dict] | None = None,
+                    form="paper") -> LLMRequest:
     """Modifications for the next sub-goal. clusters_llm: (10, 50, 3) float, metres, ordered bottom first.
     unavailable: modifications ({"cluster", "function", "direction", "weight"}) already proposed for this
     state that the robot could not make (told to the reasoner so that it proposes others).
+    form: how the clusters are written (pipeline.llm.forms; "paper" is the paper's 50-point form).
 
     Reply {"done": bool, "modifications": [{"cluster", "function", "direction", "weight"}], "reason"}.
     """
@@ -107,19 +109,20 @@ def subgoal_request(shape: str, clusters_llm, units: str = "mm", unavailable: li
 
     arr = _check_clusters(clusters_llm)
     unavailable = [dict(m) for m in unavailable or []]
-    prompt = render("subgoal", shape=shape, units=_units_text(units), clusters=_clusters_text(arr, units),
+    prompt = render("subgoal", shape=shape, units=_units_text(units), clusters=_clusters_text(arr, units, form),
                     functions=describe_functions(), unavailable_note=_unavailable_note(unavailable))
     return LLMRequest("subgoal", prompt, schemas.SUBGOAL, {"shape_prompt": shape, "clusters": arr.tolist(),
                                                            "unavailable": unavailable})
 
 
-def rating_request(shape: str, clusters_llm: np.ndarray, units: str = "mm") -> LLMRequest:
+def rating_request(shape: str, clusters_llm: np.ndarray, units: str = "mm", form="paper") -> LLMRequest:
     """How well does the clay match ``shape``? clusters_llm: (10, 50, 3) float, metres, ordered bottom first.
+    form: how the clusters are written (pipeline.llm.forms).
 
     Reply {"rating": int 1..5, "reason": str}.
     """
     arr = _check_clusters(clusters_llm)
-    prompt = render("rating", shape=shape, units=_units_text(units), clusters=_clusters_text(arr, units))
+    prompt = render("rating", shape=shape, units=_units_text(units), clusters=_clusters_text(arr, units, form))
     return LLMRequest("rating", prompt, schemas.RATING, {"shape_prompt": shape, "clusters": arr.tolist()})
 
 

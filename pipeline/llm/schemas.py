@@ -61,13 +61,15 @@ SCHEMAS = {"assistance": ASSISTANCE, "planner": PLANNER, "removal": REMOVAL, "te
 
 
 GRAMMAR_MAX_BOUND = 16  # longest list a grammar-constrained server is allowed to produce
+GRAMMAR_NUMBER_STEP = 0.1  # a bounded number becomes an enum of values this far apart (weights: 0, 0.1, ..., 1)
 
 
 def grammar_schema(schema: dict) -> dict:
     """A copy of ``schema`` for servers that compile it into a sampling grammar (llama.cpp):
     ``maxLength`` is dropped and ``maxItems`` capped at GRAMMAR_MAX_BOUND (llama.cpp unrolls each unit
-    into a nested rule and fails on large bounds), and a small integer range becomes an ``enum``
-    (llama-cpp-python's converter ignores minimum/maximum). Replies are still validated against the
+    into a nested rule and fails on large bounds), and a small integer range becomes an ``enum``, a
+    small number range an ``enum`` of GRAMMAR_NUMBER_STEP steps (llama-cpp-python's converter ignores
+    minimum/maximum; SmolLM2 answered weights of 2.5 and 8). Replies are still validated against the
     full schema."""
     if isinstance(schema, list):
         return [grammar_schema(v) for v in schema]
@@ -85,4 +87,9 @@ def grammar_schema(schema: dict) -> dict:
     if out.get("type") == "integer" and isinstance(lo, int) and isinstance(hi, int) and 0 <= hi - lo <= GRAMMAR_MAX_BOUND:
         out = {k: v for k, v in out.items() if k not in ("type", "minimum", "maximum")}
         out["enum"] = list(range(lo, hi + 1))
+    elif (out.get("type") == "number" and isinstance(lo, (int, float)) and isinstance(hi, (int, float))
+          and 0 <= (hi - lo) / GRAMMAR_NUMBER_STEP <= GRAMMAR_MAX_BOUND):
+        steps = int(round((hi - lo) / GRAMMAR_NUMBER_STEP))
+        out = {k: v for k, v in out.items() if k not in ("type", "minimum", "maximum")}
+        out["enum"] = sorted({round(lo + i * (hi - lo) / max(steps, 1), 6) for i in range(steps + 1)})
     return out

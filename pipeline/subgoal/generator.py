@@ -18,6 +18,7 @@ from pipeline.common.io import short_json
 from pipeline.common.errors import InputError
 from pipeline.geometry.modify import Modification, apply_modification
 from pipeline.llm.base import LLMBackend
+from pipeline.llm.forms import ask_fitted
 from pipeline.llm.requests import subgoal_request
 
 
@@ -26,6 +27,7 @@ class SubgoalConfig:
     llm_points: int = 50  # points per cluster in the text the reasoner sees
     max_modifications: int = 5  # modifications applied from one reply; the rest are dropped
     units: str = "mm"  # units of the coordinates in the prompt
+    reply_tokens: int = 512  # context kept free for the reply when the clusters' text form is fitted to it
 
 
 @dataclass
@@ -34,6 +36,8 @@ class SubgoalResult:
 
     modifications: applied, in order. goal_clusters: (K, P, 3) float32 metres, the sub-goal.
     dropped: [{"modification", "reason"}]. reply: {"ok", "attempts", "reason", "answer_reason"}.
+    prompt: how the clusters were written for the backend's context (pipeline.llm.forms.FittedRequest:
+    form, prompt_tokens, token_count, context_tokens, context_source, reply_tokens).
     """
 
     ok: bool
@@ -42,10 +46,11 @@ class SubgoalResult:
     goal_clusters: np.ndarray
     dropped: list[dict] = field(default_factory=list)
     reply: dict = field(default_factory=dict)
+    prompt: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"ok": self.ok, "done": self.done, "modifications": [m.to_dict() for m in self.modifications],
-                "dropped": self.dropped, "reply": self.reply}
+                "dropped": self.dropped, "reply": self.reply, "prompt": self.prompt}
 
 
 def _short(obj: Any) -> Any:
@@ -65,14 +70,15 @@ def generate_subgoal(prompt: str, clusters: np.ndarray, backend: LLMBackend, con
     if arr.ndim != 3 or arr.shape[2] != 3 or arr.shape[0] < 1 or not np.isfinite(arr).all():
         raise InputError("clusters must be a finite (K, P, 3) array", field="clusters", value=getattr(arr, "shape", None))
     view = np.asarray(clusters_llm, dtype=np.float64) if clusters_llm is not None else arr[:, : cfg.llm_points]
-    reply = backend.ask(subgoal_request(prompt, view, units=cfg.units, unavailable=unavailable), log=log)
+    reply, fitted = ask_fitted(lambda form: subgoal_request(prompt, view, units=cfg.units, unavailable=unavailable,
+                                                            form=form), backend, cfg.reply_tokens, log=log)
     why = reply.value.get("reason") if reply.ok and isinstance(reply.value, dict) else None
     summary = {"ok": reply.ok, "attempts": reply.attempts, "reason": reply.reason,
                "answer_reason": why[:500] if isinstance(why, str) else None}
     goal = arr.copy()
     if not reply.ok:
         return SubgoalResult(ok=False, done=False, modifications=[], goal_clusters=goal.astype(np.float32),
-                             reply=summary)
+                             reply=summary, prompt=fitted.to_dict())
     value = reply.value if isinstance(reply.value, dict) else {}
     done = value.get("done") is True
     raw_mods = value.get("modifications")
@@ -94,7 +100,7 @@ def generate_subgoal(prompt: str, clusters: np.ndarray, backend: LLMBackend, con
             continue
         applied.append(mod)
     result = SubgoalResult(ok=True, done=done, modifications=applied, goal_clusters=goal.astype(np.float32),
-                           dropped=dropped, reply=summary)
+                           dropped=dropped, reply=summary, prompt=fitted.to_dict())
     if log is not None:
         try:
             log({"type": "subgoal", **result.to_dict()})
