@@ -109,3 +109,24 @@ def test_rule_reasoner_says_it_is_not_an_llm():
     assert make_backend("rule").ask(assistance_request("X")).value["need_help"] is False  # flat
     assert all(r["is_llm"] is False and "not an LLM" in r["reasoner"] for r in records)
     assert "not an LLM" in type(rule).__doc__
+
+
+# --- a backend that was asked for and cannot answer fails the command at once ------------------------
+@pytest.mark.parametrize("argv,needle", [
+    (["--llm", "gemini"], "GEMINI_API_KEY"),
+    (["--llm", "openai", "--llm-option", "base_url=http://127.0.0.1:9/v1"], "no LLM server answers at"),
+    (["--llm", "gguf", "--llm-option", "model_path=/no/such/model.gguf"], "GGUF model file not found"),
+])
+@pytest.mark.parametrize("command", ["plan", "run", "trials"])
+def test_an_llm_that_cannot_answer_fails_before_any_world_runs(command, argv, needle, tmp_path, monkeypatch, capsys):
+    from pipeline.cli.main import main
+
+    for k in ("GEMINI_API_KEY", "GOOGLE_API_KEY"):
+        monkeypatch.delenv(k, raising=False)
+    out = tmp_path / "out"
+    extra = {"plan": [], "run": ["--preset", "ci", "--out", str(out)],
+             "trials": ["--seeds", "0", "--out", str(out), "--no-progress"]}[command]
+    assert main([command, "--prompt", "X", *argv, *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0]
+    assert not out.exists()

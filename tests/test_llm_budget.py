@@ -265,10 +265,20 @@ def _check_trial(srv, out: Path, n_ctx: int, learnt: bool) -> list[str]:
     return forms
 
 
-def test_a_ci_trial_of_x_completes_against_a_2048_token_server(fake, tmp_path, checkpoint):
-    srv = fake(n_ctx=2048)
-    _trial_against(srv, tmp_path / "x", checkpoint)
-    forms = _check_trial(srv, tmp_path / "x", 2048, learnt=False)
+@pytest.fixture(scope="module")
+def trial_2048(tmp_path_factory, checkpoint):
+    srv = FakeLLMServer(n_ctx=2048)
+    out = tmp_path_factory.mktemp("ctx2048") / "x"
+    try:
+        _trial_against(srv, out, checkpoint)
+        yield srv, out
+    finally:
+        srv.close()
+
+
+def test_a_ci_trial_of_x_completes_against_a_2048_token_server(trial_2048):
+    srv, out = trial_2048
+    forms = _check_trial(srv, out, 2048, learnt=False)
     assert all(f in ("points-6-mm", "summary", "points-12-mm") for f in forms)
 
 
@@ -282,3 +292,18 @@ def test_a_ci_trial_of_x_completes_against_other_contexts(fake, tmp_path, checkp
         assert forms == ["paper", "paper"]  # Gemini-size contexts keep the paper's form
     else:
         assert "paper" not in forms
+
+
+def test_a_trial_recorded_in_a_compact_form_replays_in_that_form(trial_2048):
+    from pipeline.llm.forms import fit_request
+    from pipeline.trial import TrialReader
+
+    _, out = trial_2048
+    steps = TrialReader(out).steps()
+    first = next(i for i, s in enumerate(steps) if s.action["kind"] != "place")
+    step = steps[first]
+    clusters_llm = steps[first - 1].clusters()["clusters_llm"]  # what the reasoner saw before the first press
+    replay = make_backend("replay", cache_dir=str(out / "llm_cache"))
+    fitted = fit_request(lambda f: subgoal_request("X", clusters_llm, form=f), replay, 512)
+    assert fitted.form == step.action["subgoal"]["prompt"]["form"] and fitted.token_count == "recorded"
+    assert replay.ask(fitted.request).ok

@@ -40,6 +40,9 @@ def run(args: argparse.Namespace) -> int:
     if args.llm == "rule":
         options.setdefault("prior", args.prior)
         options.setdefault("seed", args.seed)
+    from pipeline.llm import preflight
+
+    preflight(args.llm, **options)  # no key, no server, no model file: exit 2 at once
     try:
         backend = make_backend(args.llm, **options)
     except (TypeError, ValueError) as e:

@@ -178,6 +178,10 @@ def _trials(args: argparse.Namespace) -> int:
                       prior=args.prior, max_refine_steps=args.max_refine_steps,
                       action_model=args.action_model or (default_action_model() if args.max_refine_steps > 0 else None),
                       oracle_candidates=args.candidates)
+    if any(t.source == "pipeline" for t in cfg.trials):  # before any world runs
+        from pipeline.llm import preflight
+
+        preflight(cfg.llm, **cfg.llm_options)
     rows = run_batch(cfg, args.out, progress=not args.no_progress, command=sys.argv)
     print_summary(rows)
     return 0 if all(r["status"] == "done" for r in rows) else 1

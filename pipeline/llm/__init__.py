@@ -67,4 +67,16 @@ def make_backend(name: str, **options) -> LLMBackend:
     return BACKENDS.create(name, **options)
 
 
-__all__ = ["make_backend", "BACKENDS", "LLMBackend", "LLMRequest", "LLMReply", "BackendError", "ReplyCache", "ROLES"]
+def preflight(name: str, **options) -> None:
+    """Check, before any world runs, that backend ``name`` with ``options`` can answer at all: InputError
+    (exit 2, one line) for no API key, no server at the URL, no model file. Unknown options fail as in
+    ``make_backend``."""
+    cls = backend_class(name)
+    valid = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise InputError(f"unknown option(s) {', '.join(unknown)} for LLM backend '{name}'. Valid: {', '.join(valid)}")
+    cls.preflight(**options)
+
+
+__all__ = ["make_backend", "preflight", "BACKENDS", "LLMBackend", "LLMRequest", "LLMReply", "BackendError", "ReplyCache", "ROLES"]

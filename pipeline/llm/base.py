@@ -179,6 +179,11 @@ class LLMBackend:
         """
         raise NotImplementedError
 
+    @classmethod
+    def preflight(cls, **options) -> None:
+        """Raise InputError, in a second or two and before any world runs, where a backend built with
+        ``options`` could not answer at all (no key, no server, no model file). Default: nothing to check."""
+
     def _query_context(self) -> ContextBudget | None:
         """The context the backend itself reports (a server endpoint, a loaded model), or None."""
         return None

@@ -103,11 +103,10 @@ def fit_request(build: Callable[[ClusterForm], LLMRequest], backend: LLMBackend,
         sizes.append(f"{form.name} {n}")
         if n + reply_tokens <= budget.tokens:
             return FittedRequest(request, form.name, n, how, budget.tokens, budget.source, reply_tokens)
-    raise PromptDoesNotFit(f"the {forms[0].name if len(forms) == 1 else 'smallest'} form of the {request.role} "
-                           f"prompt does not fit a {budget.tokens}-token context ({budget.source}) with "
-                           f"{reply_tokens} tokens for the reply (prompt tokens by form: {', '.join(sizes)}); "
-                           "use a model with a larger context (e.g. --llm-option context=N where the server "
-                           "allows more)", field="context", value=budget.tokens)
+    raise PromptDoesNotFit(f"the {request.role} prompt does not fit the {budget.tokens}-token context "
+                           f"({budget.source}) in any form with {reply_tokens} tokens left for the reply (prompt "
+                           f"tokens by form: {', '.join(sizes)}); not sent. Give the model a larger context "
+                           "(llama.cpp: --n_ctx; Ollama: num_ctx) or use another model")
 
 
 def ask_fitted(build: Callable[[ClusterForm], LLMRequest], backend: LLMBackend, reply_tokens: int = 512,

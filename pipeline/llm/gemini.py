@@ -34,6 +34,14 @@ class GeminiBackend(LLMBackend):
         self.temperature = float(temperature)
         self.max_tokens = int(max_tokens)
 
+    @classmethod
+    def preflight(cls, **options) -> None:
+        from pipeline.common.errors import InputError
+
+        if not any(os.environ.get(k) for k in KEY_ENVS):
+            raise InputError("the 'gemini' LLM backend needs an API key: set GEMINI_API_KEY (or GOOGLE_API_KEY)",
+                             field="GEMINI_API_KEY")
+
     def _key(self) -> str | None:
         return next((os.environ[k] for k in KEY_ENVS if os.environ.get(k)), None)
 

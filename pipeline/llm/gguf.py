@@ -36,6 +36,16 @@ class GGUFBackend(LLMBackend):
         self.use_schema = bool(use_schema)
         self.llm = Llama(model_path=str(path), n_ctx=int(n_ctx), n_threads=n_threads, seed=int(seed), verbose=False)
 
+    @classmethod
+    def preflight(cls, model_path: str = "", **options) -> None:
+        if not model_path or not Path(model_path).is_file():
+            raise InputError("GGUF model file not found (--llm-option model_path=FILE.gguf)", field="model_path",
+                             value=str(model_path))
+        import importlib.util
+
+        if importlib.util.find_spec("llama_cpp") is None:
+            raise InputError("the 'gguf' backend needs llama-cpp-python: pip install 'claysculpt[llama]'")
+
     def _query_context(self) -> ContextBudget:
         return ContextBudget(int(self.llm.n_ctx()), "the GGUF model's n_ctx")
 

@@ -48,6 +48,25 @@ class OpenAICompatBackend(LLMBackend):
     def describe(self) -> dict:
         return {**super().describe(), "base_url": self.base_url}
 
+    @classmethod
+    def preflight(cls, base_url: str = "http://127.0.0.1:8080/v1", **options) -> None:
+        from pipeline.common.errors import InputError
+
+        url = str(base_url).rstrip("/")
+        try:
+            get_json(f"{url}/models", timeout=PROBE_TIMEOUT)
+        except BackendError as e:
+            text = str(e)
+            if text.startswith("HTTP "):  # a server answered (401, 404, ...): it is there
+                if text.startswith(("HTTP 401", "HTTP 403")) and not os.environ.get(options.get("api_key_env")
+                                                                                    or "OPENAI_API_KEY"):
+                    raise InputError(f"the LLM server at {url} wants an API key: set "
+                                     f"{options.get('api_key_env') or 'OPENAI_API_KEY'}", field="api_key_env") from None
+                return
+            raise InputError(f"no LLM server answers at {url} ({text}); start one (e.g. python -m llama_cpp.server "
+                             "--model M.gguf --port 8080) or give --llm-option base_url=http://HOST:PORT/v1",
+                             field="base_url") from None
+
     @property
     def server_root(self) -> str:
         """The server's address without the OpenAI ``/v1`` suffix (where llama.cpp and Ollama keep their own routes)."""

@@ -86,6 +86,10 @@ def run_trial(cfg: TrialConfig, out: str | Path, *, resume: bool = False,
     out = Path(out)
     if resume and (out / layout.TRIAL_JSON).is_file() and read_json(out / layout.TRIAL_JSON).get("status") == "done":
         return read_json(out / layout.TRIAL_JSON)  # nothing left to do; a finished trial is never rewritten
+    if cfg.source == "pipeline":  # no key, no server, no model file: exit 2 before any world runs
+        from pipeline.llm import preflight
+
+        preflight(cfg.llm, **{k: v for k, v in cfg.llm_options.items() if k != "cache_dir"})
     with trial_lock(out):  # one writer per trial folder (TrialBusy for a second one)
         return _run_locked(cfg, out, resume, on_step)
 
@@ -270,6 +274,7 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.modify import apply_modification
     from pipeline.subgoal import generate_subgoal
+    from pipeline.llm.forms import PromptDoesNotFit
     from pipeline.subgoal.grasp_check import OPEN_WIDTH, PLATE, check_grasp
     from pipeline.subgoal.grasp_rule import grasp_for
     from pipeline.subgoal.press_rule import press_for_flatten
@@ -339,8 +344,11 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
             last.clear()
         for _ in range(MAX_SUBGOAL_ASKS):
             with timings.stage("subgoals"):
-                sub = generate_subgoal(cfg.prompt, clusters, backend, clusters_llm=per.clusters_llm,
-                                       unavailable=unavailable, log=_llm_logger(writer))
+                try:
+                    sub = generate_subgoal(cfg.prompt, clusters, backend, clusters_llm=per.clusters_llm,
+                                           unavailable=unavailable, log=_llm_logger(writer))
+                except PromptDoesNotFit as e:  # the backend's context cannot hold the clay in any form
+                    raise TrialFailed(str(e)) from None
             if not sub.ok:
                 return Decision("failed", reason=sub.reply.get("reason"))
             if sub.done or not sub.modifications:
