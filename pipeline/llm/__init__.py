@@ -56,14 +56,19 @@ def backend_class(name: str) -> type:
     return classes[name]
 
 
-def make_backend(name: str, **options) -> LLMBackend:
-    """Build backend ``name`` with ``options``; unknown names or options are InputErrors listing valid ones."""
+def _checked_class(name: str, options: dict) -> type:
+    """The class of backend ``name``; unknown names or options are InputErrors listing the valid ones."""
     cls = backend_class(name)
-    params = inspect.signature(cls.__init__).parameters
-    valid = [p for p in params if p != "self"]
+    valid = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise InputError(f"unknown option(s) {', '.join(unknown)} for LLM backend '{name}'. Valid: {', '.join(valid)}")
+    return cls
+
+
+def make_backend(name: str, **options) -> LLMBackend:
+    """Build backend ``name`` with ``options``; unknown names or options are InputErrors listing valid ones."""
+    _checked_class(name, options)
     return BACKENDS.create(name, **options)
 
 
@@ -71,12 +76,7 @@ def preflight(name: str, **options) -> None:
     """Check, before any world runs, that backend ``name`` with ``options`` can answer at all: InputError
     (exit 2, one line) for no API key, no server at the URL, no model file. Unknown options fail as in
     ``make_backend``."""
-    cls = backend_class(name)
-    valid = [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
-    unknown = sorted(set(options) - set(valid))
-    if unknown:
-        raise InputError(f"unknown option(s) {', '.join(unknown)} for LLM backend '{name}'. Valid: {', '.join(valid)}")
-    cls.preflight(**options)
+    _checked_class(name, options).preflight(**options)
 
 
 __all__ = ["make_backend", "preflight", "BACKENDS", "LLMBackend", "LLMRequest", "LLMReply", "BackendError", "ReplyCache", "ROLES"]

@@ -226,7 +226,7 @@ class LLMBackend:
         """The messages to send at this attempt (a retry without the previous reply where the full one does
         not fit) and their budget record; (None, record) when nothing fits the known context."""
         budget = self.context_budget()
-        want = int(getattr(self, "max_tokens", 1024) or 1024)
+        want = int(self.max_tokens)
         floor = min(want, MIN_REPLY_TOKENS)
         candidates = [messages]
         if attempt and len(messages) > 1:  # shorter retries: the error without the previous reply, then shortened

@@ -109,8 +109,9 @@ class OpenAICompatBackend(LLMBackend):
         routes = {"llama.cpp": (f"{root}/tokenize", {"content": text}),
                   "llama-cpp-python": (f"{root}/extras/tokenize/count", {"input": text, "model": self.model}),
                   "vllm": (f"{root}/tokenize", {"model": self.model, "prompt": text, "add_special_tokens": False})}
-        names = [self._tokenizer] if self._tokenizer else list(routes) if self._tokenizer is None else []
-        for name in names:
+        if self._tokenizer == "":
+            return None  # no endpoint answered before
+        for name in [self._tokenizer] if self._tokenizer else list(routes):
             url, body = routes[name]
             try:
                 resp = post_json(url, body, headers, timeout=PROBE_TIMEOUT)

@@ -89,7 +89,7 @@ def run_trial(cfg: TrialConfig, out: str | Path, *, resume: bool = False,
     if cfg.source == "pipeline":  # no key, no server, no model file: exit 2 before any world runs
         from pipeline.llm import preflight
 
-        preflight(cfg.llm, **{k: v for k, v in cfg.llm_options.items() if k != "cache_dir"})
+        preflight(cfg.llm, **cfg.llm_options)
     with trial_lock(out):  # one writer per trial folder (TrialBusy for a second one)
         return _run_locked(cfg, out, resume, on_step)
 
