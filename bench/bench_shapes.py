@@ -10,7 +10,9 @@ deterministic for its seed, so this is the trial's clay) and measured on the sim
   mm) of the particles after the last ball is placed to the trial's goal.ply (the smooth goal);
 - ``<shape>_<source>_final_mm``: the same at the end; ``<shape>_<source>_gain_pct``: 100 (1 - final /
   placed); ``<shape>_<source>_pieces_n``: connected clay pieces at the end
-  (pipeline.geometry.pieces, link two rest particle spacings, pieces of at least a tenth of a ball);
+  (pipeline.geometry.pieces; two particles closer than pipeline.world.coupling.coupling_link, the gap
+  at which the simulator moves one body of clay with another, are one piece: 6.6 mm at `ci`, 3.2 mm at
+  `default`; pieces of at least a tenth of a ball);
 - ``<shape>_<source>_actions_n``: refinement actions executed; ``<source>_trial_s``: trial wall times;
   ``pipeline_model_grasps_n`` / ``pipeline_rule_grasps_n`` / ``pipeline_presses_n``: the pipeline's
   executed grasps from the action model and from the grasp rule (where the check rejected the
@@ -22,6 +24,10 @@ is at least 5% below the after-placement distance (per seed, then the mean over 
 the X's pieces (mean over seeds); ``pipeline_to_oracle_final_pct`` the pipeline's end distance over
 the oracle's on the median shape (100 = equal; the median shape is the median of the per-shape
 ratios of the seed-mean end distances).
+
+Notes: ``batch_s``, the wall time of this call's batch, and ``trials_reused_n``, how many of its trials were
+already finished in ``--work`` and only measured (a rerun on finished trials takes seconds: its ``batch_s``
+is not the trials' time; their own times are the ``*_trial_s`` figures).
 """
 
 from __future__ import annotations
@@ -47,10 +53,11 @@ def measure_trial(trial: str | Path) -> dict:
     import numpy as np
 
     from pipeline.geometry.distances import chamfer
-    from pipeline.geometry.pieces import count_pieces, rest_link
+    from pipeline.geometry.pieces import count_pieces
     from pipeline.runner.trial import config_of_trial, make_world
     from pipeline.trial import TrialReader
     from pipeline.world.actions import execute, recorded
+    from pipeline.world.coupling import coupling_link
 
     reader = TrialReader(trial)
     goal = reader.goal_cloud()
@@ -69,8 +76,7 @@ def measure_trial(trial: str | Path) -> dict:
             placed = chamfer(np.asarray(world.particles(), np.float64), goal)
     parts = np.asarray(world.particles(), np.float64)
     final = chamfer(parts, goal)
-    vol = world.config.particle_volume
-    pieces = count_pieces(parts, rest_link(vol), min_points=max(1, round(MIN_PIECE_BALLS * world.config.particles_per_ball)))
+    pieces = count_pieces(parts, coupling_link(world.config), min_points=max(1, round(MIN_PIECE_BALLS * world.config.particles_per_ball)))
     chosen = [str(s.action.get("chosen_by") or "") for s in steps if s.action.get("kind") == "grasp"]
     return {"placed_mm": placed * 1000, "final_mm": final * 1000, "gain_pct": 100.0 * (1.0 - final / placed),
             "pieces_n": pieces, "actions_n": len(actions) - n_place,
@@ -125,7 +131,9 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | N
                       workers=max(1, int(workers)), action_model=default_action_model())
     t0 = time.perf_counter()
     batch = run_batch(cfg, work, progress=True, command=["sculpt", "bench", "shapes", "--preset", preset])
+    # a run on finished trials only measures them: its batch time is not theirs
     res.notes["batch_s"] = round(time.perf_counter() - t0, 1)
+    res.notes["trials_reused_n"] = sum(str(r.get("reason") or "").startswith("skipped") for r in batch)
     failed = [r for r in batch if r["status"] != "done"]
     if failed:
         raise RuntimeError(f"{len(failed)} bench trials did not finish: {failed[:2]}")

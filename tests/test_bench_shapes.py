@@ -67,3 +67,4 @@ def test_bench_shapes_runs_one_shape_end_to_end(tmp_path):
     # a second run reuses the finished trials (resumable work folder)
     again = run(preset="ci", seeds=[0], work=tmp_path / "work", workers=1, shapes=("line",))
     assert again.to_json()["figures"]["line_oracle_final_mm"] == figs["line_oracle_final_mm"]
+    assert res.notes["trials_reused_n"] == 0 and again.notes["trials_reused_n"] == 2  # its batch_s is not theirs

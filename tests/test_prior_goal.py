@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.geometry.pieces import count_pieces, piece_labels, piece_sizes, rest_link
+from pipeline.geometry.pieces import count_pieces, piece_labels, piece_sizes
 from pipeline.prior import shape_prior
 from pipeline.prior.goal import BALL_VOLUME, SHELL, goal_for, smooth_goal, solid_from_cloud
 from pipeline.world.balls import sample_ball
@@ -109,7 +109,7 @@ def test_solid_from_a_surface_cloud_is_filled():
 def test_pieces_of_touching_and_separate_balls():
     rng = np.random.default_rng(0)
     ball = sample_ball(rng, 400).astype(np.float64)
-    link = rest_link(BALL_VOLUME / 400)
+    link = 0.0033  # about the coupling link at `default` (3.2 mm, pipeline.world.coupling), 400 particles a ball
     touching = np.concatenate([ball, ball + [0.015, 0, 0]])
     apart = np.concatenate([ball, ball + [0.022, 0, 0]])  # 7 mm apart: the X's diagonal neighbours
     assert count_pieces(touching, link) == 1 and count_pieces(apart, link) == 2

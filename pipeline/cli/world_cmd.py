@@ -1,4 +1,5 @@
-"""`sculpt world demo --out DIR` (a short scripted trial of the clay world) and `sculpt world presets`."""
+"""`sculpt world demo --out DIR` (a short scripted trial of the clay world), `sculpt world presets`, and
+`sculpt world coupling` (the drag test that says when two bodies of simulated clay are one piece)."""
 
 from __future__ import annotations
 
@@ -35,6 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     pr = wsub.add_parser("presets", help="list the world presets, or print one's full config as JSON")
     pr.add_argument("name", nargs="?", help="a preset to print")
     pr.set_defaults(func=_presets)
+    co = wsub.add_parser("coupling", help="the drag test (pipeline.world.coupling): how much of a dragged ball's "
+                                          "motion another ball follows at each gap, and the link that makes "
+                                          "two bodies one piece; JSON")
+    co.add_argument("--preset", default="default",
+                    help="world preset: ci, default or fine (pipeline/world/presets/*.json)")
+    co.set_defaults(func=_coupling)
 
 
 def _presets(args: argparse.Namespace) -> int:
@@ -48,6 +55,21 @@ def _presets(args: argparse.Namespace) -> int:
             cfg = load_preset(name)
             print(f"{name:<10} grid {cfg.grid_n}^3, dx {cfg.dx * 1000:.2f} mm, dt {cfg.dt * 1e6:.0f} us, "
                   f"{cfg.particles_per_ball} particles per ball")
+    return 0
+
+
+def _coupling(args: argparse.Namespace) -> int:
+    import json
+
+    from pipeline.world.config import load_preset
+    from pipeline.world.coupling import HALF, coupling_link, coupling_sweep
+
+    cfg = load_preset(args.preset)
+    drags = coupling_sweep(cfg)
+    print(json.dumps({"preset": cfg.name, "dx_mm": round(cfg.dx * 1000, 3), "share_at_link": HALF,
+                      "link_mm": round(coupling_link(cfg) * 1000, 3),
+                      "drags": [{"centre_distance_mm": round(d.centre_distance * 1000, 3),
+                                 "gap_mm": round(d.gap * 1000, 3), "share": round(d.share, 3)} for d in drags]}))
     return 0
 
 

@@ -2,9 +2,9 @@
 
 Two points closer than ``link`` (metres) are joined; a piece is a connected set. Fragments with
 fewer than ``min_points`` points (a few stray particles, a crumb) are not counted as pieces.
-For the simulator's particles the natural link is about one grid cell: ``rest_link(particle_volume)``
-is twice the rest spacing of the particles, which is one grid cell at the presets (5 mm at `ci`,
-3.3 mm at `default`); particles that close share grid nodes, and MPM moves them as one body.
+For the simulator's particles the link is measured, not assumed: pipeline.world.coupling.coupling_link
+is the particle gap at which the simulator moves one body of clay with another (MPM moves clay that
+shares grid nodes together): 6.6 mm at `ci`, 3.2 mm at `default`.
 """
 
 from __future__ import annotations
@@ -12,11 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from ._checks import as_cloud
-
-
-def rest_link(particle_volume: float) -> float:
-    """Link distance (m) for particles of rest volume ``particle_volume`` (m^3): twice their spacing."""
-    return 2.0 * float(particle_volume) ** (1.0 / 3.0)
 
 
 def piece_labels(points, link: float) -> np.ndarray:

@@ -65,14 +65,16 @@ def goal_distance(particles: np.ndarray, goal: np.ndarray, seed: int = 0) -> flo
 
 class SearchObjective:
     """What the oracle's search lowers: goal_distance * (1 + TOPOLOGY_WEIGHT * extra pieces), where extra
-    pieces are the clay's pieces (pipeline.geometry.pieces, fragments under a tenth of a ball ignored)
-    beyond the goal's own."""
+    pieces are the clay's pieces (pipeline.geometry.pieces with the world's coupling link,
+    pipeline.world.coupling: clay the simulator moves as one body is one piece; fragments under a tenth
+    of a ball ignored) beyond the goal's own."""
 
     def __init__(self, goal: np.ndarray, world_config, seed: int = 0):
-        from pipeline.geometry.pieces import count_pieces, rest_link
+        from pipeline.geometry.pieces import count_pieces
+        from pipeline.world.coupling import coupling_link
 
         self.goal, self.seed = np.asarray(goal, np.float64), seed
-        self.link = rest_link(world_config.particle_volume)
+        self.link = coupling_link(world_config)
         self.min_points = max(1, round(0.1 * world_config.particles_per_ball))
         self.goal_pieces = count_pieces(self.goal, self.link)
 
