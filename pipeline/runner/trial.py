@@ -308,7 +308,7 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
         goal = apply_modification(clusters, mod)
         c = int(mod.cluster)
         if mod.function == "flatten" and rec.world.can_press:
-            return press_for_flatten(clusters, goal, c), {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}
+            return press_for_flatten(clusters, goal, c, clay=clay), {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}
         # checked against what the change asks of the clay (volume kept: a lengthening narrows it across)
         effect = expected_effect(clusters[c], mod)
         tried: list[dict] = []
