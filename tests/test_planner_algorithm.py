@@ -36,7 +36,9 @@ def test_paper_shape_plan_is_valid_and_matches_the_prior(rule, shape):
 
 def test_line_variants_give_six_different_plans(rule):
     occ = {s: frozenset(map(tuple, plan(s, rule)["cells"])) for s in LINE_VARIANTS + ["line"]}
-    assert len(set(occ.values())) == 7
+    assert len({occ[s] for s in LINE_VARIANTS}) == 6
+    # a thin line is the line's balls, thinner in its smooth goal (tests/test_prior_templates.py)
+    assert occ["a thin line"] == occ["line"]
     assert len(occ["a long line"]) > len(occ["line"]) > len(occ["a short line"])
     assert max(c[2] for c in occ["a tall line"]) == 1
     assert max(c[1] for c in occ["a thick line"]) - min(c[1] for c in occ["a thick line"]) == 1
@@ -143,7 +145,7 @@ def test_a_prior_with_floating_cells_gives_a_valid_plan_and_stops(monkeypatch):
     occ[0, 0, 2] = occ[4, 4, 3] = True  # ... and two floating cells (as a noisy Point-E cloud gives)
     fake = PriorResult(cloud=np.zeros((1, 3), np.float32), occupancy=occ, name="noisy", backend="test")
     monkeypatch.setattr(prior_mod, "shape_prior", lambda prompt, name="templates", seed=0: fake)
-    p = plan("noisy column", make_backend("rule"))
+    p = plan("column", make_backend("rule"))
     assert p["cells"] == [[2, 2, 0], [2, 2, 1], [2, 2, 2]]
     init = next(r for r in p["iterations"] if r["role"] == "prior")
     assert sorted(d["cell"] for d in init["dropped"]) == [[0, 0, 2], [4, 4, 3]]

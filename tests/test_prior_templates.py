@@ -49,12 +49,44 @@ def test_exact_names_and_aliases_skip_the_model(monkeypatch):
         assert prior.match(prompt) == (name, 1.0)
 
 
-def test_six_line_variants_differ_from_each_other_and_from_line():
+def test_six_line_variants_differ_from_each_other():
     variants = ["a long line", "a short line", "a thick line", "a thin line", "a curved line", "a tall line"]
-    occ = {v: shape_prior(v).occupancy.tobytes() for v in variants + ["line"]}
-    assert len(set(occ.values())) == 7
+    occ = {v: shape_prior(v).occupancy.tobytes() for v in variants}
+    assert len(set(occ.values())) == 6
     assert shape_prior("a tall line").occupancy[:, :, 1].any() and not shape_prior("line").occupancy[:, :, 1].any()
     assert shape_prior("a curved line").params["curvature"] == 1.0
+
+
+def test_a_long_line_is_one_row_along_x():
+    from pipeline.geometry.pieces import count_pieces
+    from pipeline.world.balls import sample_ball
+    from pipeline.world.base import cell_center
+
+    cells = shape_prior("a long line").cells()
+    assert len(cells) == 5 and {c[1] for c in cells} == {2} and sorted(c[0] for c in cells) == [0, 1, 2, 3, 4]
+    rng = np.random.default_rng(0)
+    balls = np.concatenate([sample_ball(rng, 300) + cell_center(c) for c in cells])
+    assert count_pieces(balls, 0.0033) == 1  # its balls touch: one piece once placed
+
+
+def test_a_thin_line_keeps_the_cells_and_its_goal_is_thinner():
+    from pipeline.prior.goal import smooth_goal
+
+    line, thin = shape_prior("a line"), shape_prior("a thin line")
+    assert thin.cells() == line.cells() and thin.params["thickness"] == 0.5 * line.params["thickness"]
+    w_line = np.ptp(smooth_goal(line, line.cells()).cloud[:, 1])
+    w_thin = np.ptp(smooth_goal(thin, thin.cells()).cloud[:, 1])
+    assert w_thin < 0.7 * w_line  # the same clay, half as thick in the shape: measurably thinner
+
+
+@pytest.mark.parametrize("prompt, mod", [("a slim line", "thin"), ("an elongated line", "long"),
+                                         ("a wiggly line", "curved"), ("a towering column", "tall")])
+def test_synonyms_mean_their_modifier(prompt, mod):
+    from pipeline.prior.modifiers import find_modifiers
+
+    assert find_modifiers(prompt) == [mod]
+    plain = prompt.split()[-1]
+    assert shape_prior(prompt).name == plain and shape_prior(prompt).cells() == shape_prior(f"a {mod} {plain}").cells()
 
 
 def test_modifiers_change_parameters_and_are_clipped():
@@ -94,7 +126,7 @@ def test_embedding_match_for_unlisted_prompts(embedder):
         got, score = prior.match(prompt)
         assert got == name and 0 < score < 1
     vec = embedder.embed_cached(prior._texts)
-    assert vec.shape == (len(TEMPLATES), 384) and np.allclose(np.linalg.norm(vec, axis=1), 1, atol=1e-4)
+    assert vec.shape == (len(prior._texts), 384) and len(prior._texts) > len(TEMPLATES) and np.allclose(np.linalg.norm(vec, axis=1), 1, atol=1e-4)
     assert embedder.embed_cached(prior._texts) is vec  # cached
 
 

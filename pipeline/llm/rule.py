@@ -10,9 +10,12 @@ extraction, validation, caching and logging as a model's reply. The rules:
 - planner: add the prior-occupied cells not yet placed, bottom-up (k, then i, then j), at most
   ``layers_per_call`` layers per call (starting at the lowest layer with a missing cell), each only
   if supported by the placed cells or by cells earlier in the same answer.
-- removal: remove placed cells outside the prior's occupancy, top-down; a cell is removed only if
-  every placed cell above it in its column is removed too (so support holds).
-- termination: done when the placed set equals the prior's occupancy, or when the last add and the
+- removal: remove placed cells outside the prior's body (its occupancy less strays: small parts apart
+  from the shape, as a noisy Point-E cloud leaves; PriorResult.body_cells), top-down; a cell is removed
+  only if every placed cell above it in its column is removed too (so support holds). The planner role
+  places what the prior proposes, strays included, so the removal role takes them out: Algorithm 1's
+  add-then-remove loop, visible in plan.json's iterations.
+- termination: done when the placed set equals the prior's body, or when the last add and the
   last remove both changed nothing.
 - subgoal: the smooth goal of the prior's shape for the prior's cells (pipeline.prior.goal: the
   shape with the clay's volume), its visible surface aligned to the clay (pipeline.prior.align; the
@@ -102,7 +105,7 @@ class RuleReasoner(LLMBackend):
         return {"add": add, "reason": f"rule: {len(add)} supported prior cell(s) up to layer {k_max}"}
 
     def _removal(self, shape: str, payload: dict) -> dict:
-        target = _cellset(self.prior(shape).cells())
+        target = _cellset(self.prior(shape).body_cells())
         placed = _cellset(payload.get("occupancy"))
         remove: set[tuple[int, int, int]] = set()
         for c in sorted(placed, key=lambda c: -c[2]):  # top-down
@@ -112,13 +115,13 @@ class RuleReasoner(LLMBackend):
             if all(a in remove for a in above):
                 remove.add(c)
         out = sorted(remove, key=lambda c: (-c[2], c[0], c[1]))
-        return {"remove": [list(c) for c in out], "reason": f"rule: {len(out)} placed cell(s) outside the prior"}
+        return {"remove": [list(c) for c in out], "reason": f"rule: {len(out)} placed cell(s) outside the prior's body"}
 
     def _termination(self, shape: str, payload: dict) -> dict:
-        target = _cellset(self.prior(shape).cells())
+        target = _cellset(self.prior(shape).body_cells())
         placed = _cellset(payload.get("occupancy"))
         if placed == target:
-            return {"done": True, "reason": "rule: the placed cells equal the prior's occupancy"}
+            return {"done": True, "reason": "rule: the placed cells equal the prior's body (occupancy less strays)"}
         hist = payload.get("history") or []
         acts = {h.get("action"): h for h in hist[-2:]}
         if len(hist) >= 2 and set(acts) == {"add", "remove"} and not any(h.get("applied") for h in hist[-2:]):
@@ -139,7 +142,7 @@ class RuleReasoner(LLMBackend):
         from pipeline.subgoal.search import greedy_modifications
 
         clusters = self._clay(payload)
-        goal = goal_for(shape, self.prior(shape).cells(), prior=self.prior_name, seed=self.seed)
+        goal = goal_for(shape, self.prior(shape).body_cells(), prior=self.prior_name, seed=self.seed)
         template, cd = align_template(goal.surface, clusters.reshape(-1, 3))
         unavailable = payload.get("unavailable") or ()
         joins = join_modifications(clusters, template, exclude=unavailable)

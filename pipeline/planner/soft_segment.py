@@ -33,6 +33,7 @@ class PlannerConfig:
     prior: str = "templates"  # shape prior (pipeline.prior registry) for zeta(p)
     seed: int = 0  # seed passed to the prior
     show_prior: bool = True  # put the prior's cells in the planner/removal prompts when gamma(p) = False
+    nearest: bool = False  # accept the prior's nearest template where its match is below the threshold
 
 
 def _reply_summary(reply: LLMReply) -> dict:
@@ -53,7 +54,7 @@ def plan(prompt: str, backend: LLMBackend, config: PlannerConfig | None = None,
     "iterations": [one record per role call], "prior": {...}, "llm": {...}, "config": {...},
     "stopped": why the loop ended, "seconds"}.
     """
-    from pipeline.prior import shape_prior
+    from pipeline.prior import check_prompt, shape_prior
 
     cfg = config or PlannerConfig()
     if not isinstance(prompt, str) or not prompt.strip():
@@ -72,6 +73,8 @@ def plan(prompt: str, backend: LLMBackend, config: PlannerConfig | None = None,
     order: list[Cell] = []
     iterations: list[dict] = []
     history: list[dict] = []
+    # a reasoner that is not an LLM plans from the prior alone: a prompt the prior refuses stops here
+    match = None if backend.is_llm else check_prompt(prompt, cfg.prior, cfg.nearest)
 
     # gamma(p): does the reasoner need help?
     reply = backend.ask(assistance_request(prompt), log=log)
@@ -80,10 +83,12 @@ def plan(prompt: str, backend: LLMBackend, config: PlannerConfig | None = None,
     rec = {"iteration": None, "role": "assistance", "need_help": need_help, "gamma": not need_help,
            **_reply_summary(reply)}
     if not isinstance(need, bool):
-        rec["fallback"] = "no valid answer: the prior is used"
+        rec["no_answer"] = "no valid answer: counted as needing help (the prior is used)"
     iterations.append(rec)
     emit(rec)
 
+    if need_help and match is None:  # the LLM asks for the prior's shape: it must have one for the prompt
+        match = check_prompt(prompt, cfg.prior, cfg.nearest)
     prior = shape_prior(prompt, name=cfg.prior, seed=cfg.seed)
     prior_cells = prior.cells() if need_help else None
     if need_help:
@@ -134,7 +139,7 @@ def plan(prompt: str, backend: LLMBackend, config: PlannerConfig | None = None,
         "prompt": prompt,
         "cells": cells_out,
         "iterations": iterations,
-        "prior": {**prior.describe(), "used": bool(need_help)},
+        "prior": {**prior.describe(), "used": bool(need_help), "match": match},
         "llm": backend.describe(),
         "config": asdict(cfg),
         "stopped": stopped,

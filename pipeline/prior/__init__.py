@@ -2,7 +2,8 @@
 
 ``make_prior(name, **options)`` from a registry: 'templates' (the built-in parametric library, the
 offline default) and 'point_e' (the real Point-E model, when the package and its weights are present).
-``shape_prior(prompt, name="templates")`` memoises results per process.
+``shape_prior(prompt, name="templates")`` memoises results per process and always returns the
+prior's best guess; ``check_prompt`` is the gate that refuses a prompt the prior has no good match for.
 """
 
 from __future__ import annotations
@@ -48,4 +49,13 @@ def shape_prior(prompt: str, name: str = "templates", seed: int = 0) -> PriorRes
     return _cached_result(prompt, name, int(seed))
 
 
-__all__ = ["PRIORS", "PriorResult", "make_prior", "shape_prior", "voxelize", "fit_to_grid"]
+def check_prompt(prompt: str, name: str = "templates", nearest: bool = False) -> dict | None:
+    """How prior ``name`` accepts ``prompt`` (pipeline.prior.templates.TemplatePrior.check), or None for a
+    prior that makes a shape for any prompt (Point-E). Raises NoTemplateMatch (an InputError) when the
+    template library has no good match and ``nearest`` is False."""
+    prior = make_prior(name)
+    check = getattr(prior, "check", None)
+    return check(prompt, nearest=bool(nearest)) if callable(check) else None
+
+
+__all__ = ["check_prompt", "PRIORS", "PriorResult", "make_prior", "shape_prior", "voxelize", "fit_to_grid"]

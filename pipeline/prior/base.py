@@ -10,6 +10,9 @@ import numpy as np
 from pipeline.world.base import CELL_SIZE, GRID_CELLS
 
 
+STRAY_SHARE = 0.3  # a connected part smaller than this share of the shape's largest part is a stray
+
+
 @dataclass
 class PriorResult:
     """A shape guess for a prompt.
@@ -34,6 +37,19 @@ class PriorResult:
         idx = np.argwhere(self.occupancy)
         order = np.lexsort((idx[:, 1], idx[:, 0], idx[:, 2]))
         return [[int(v) for v in idx[n]] for n in order]
+
+    def body_cells(self, min_share: float = STRAY_SHARE) -> list[list[int]]:
+        """The occupied cells less strays, in ``cells()`` order: a stray is a cell of a connected part
+        (cells touching by a face, edge or corner) smaller than ``min_share`` of the largest part, as
+        a noisy cloud prior (Point-E) leaves around its shape. A template has none."""
+        from scipy import ndimage
+
+        labels, n = ndimage.label(self.occupancy, structure=np.ones((3, 3, 3), dtype=bool))
+        if n <= 1:
+            return self.cells()
+        sizes = np.bincount(labels.ravel())[1:]
+        keep = {i + 1 for i, s in enumerate(sizes) if s >= min_share * sizes.max()}
+        return [c for c in self.cells() if labels[tuple(c)] in keep]
 
     def describe(self) -> dict:
         """JSON summary for plan.json's "prior" field."""

@@ -17,9 +17,9 @@ MODIFIERS: dict[str, list[tuple[str, str, float]]] = {
     "long": [("length", "*", 1.67)],
     "thick": [("thickness", "*", 2.0), ("radius", "*", 1.3)],
     "fat": [("thickness", "*", 2.0), ("radius", "*", 1.3)],
-    # a thinner roll of the same clay comes out longer
-    "thin": [("thickness", "*", 0.5), ("length", "*", 1.25), ("radius", "*", 0.6)],
-    "skinny": [("thickness", "*", 0.5), ("length", "*", 1.25), ("radius", "*", 0.6)],
+    # thinner across, the same length: the plan keeps its cells (a ball is a cell wide) and the smooth
+    # goal, scaled to the balls' volume, comes out thinner and longer (pipeline.prior.goal)
+    "thin": [("thickness", "*", 0.5), ("radius", "*", 0.6)],
     "narrow": [("thickness", "*", 0.5), ("width", "*", 0.6), ("radius", "*", 0.6)],
     "wide": [("width", "*", 1.67), ("thickness", "*", 2.0), ("radius", "*", 1.3)],
     "broad": [("width", "*", 1.67), ("thickness", "*", 2.0)],
@@ -36,6 +36,20 @@ MODIFIERS: dict[str, list[tuple[str, str, float]]] = {
     "large": [("length", "*", 1.4), ("width", "*", 1.4), ("height", "*", 1.4), ("radius", "*", 1.3)],
     "huge": [("length", "*", 2.0), ("width", "*", 2.0), ("height", "*", 2.0), ("radius", "*", 1.5)],
 }
+
+# words people type for a modifier: each means the modifier it names
+SYNONYMS: dict[str, str] = {
+    "skinny": "thin", "slim": "thin", "slender": "thin", "thinner": "thin",
+    "elongated": "long", "lengthy": "long", "extended": "long", "longer": "long", "stretched": "long",
+    "towering": "tall", "lofty": "tall", "taller": "tall",
+    "stubby": "short", "shorter": "short",
+    "chunky": "thick", "thicker": "thick", "stout": "thick",
+    "wiggly": "curved", "squiggly": "curved", "curvy": "curved", "bendy": "curved", "arched": "curved",
+    "mini": "small", "miniature": "small", "smaller": "small",
+    "giant": "big", "enormous": "huge", "bigger": "big", "larger": "large",
+    "flattened": "flat",
+}
+MODIFIER_WORDS = frozenset(MODIFIERS) | frozenset(SYNONYMS)  # every word find_modifiers reads
 
 # used when none of a modifier's rules applied to the template ("a short column" is a low one)
 FALLBACK: dict[str, list[tuple[str, str, float]]] = {
@@ -58,11 +72,12 @@ def words(prompt: str) -> list[str]:
 
 
 def find_modifiers(prompt: str) -> list[str]:
-    """Modifier words in ``prompt``, in order, each once."""
+    """The modifiers ``prompt`` asks for (synonyms as the modifier they mean), in order, each once."""
     out = []
     for w in words(prompt):
-        if w in MODIFIERS and w not in out:
-            out.append(w)
+        m = SYNONYMS.get(w, w)
+        if m in MODIFIERS and m not in out:
+            out.append(m)
     return out
 
 

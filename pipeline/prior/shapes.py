@@ -104,11 +104,8 @@ def _x(L, p):
 
 
 def _line(L, p):
-    """Along x; a line longer than the grid's side (5 cells) is laid along the diagonal (up to 7 cells)."""
+    """Along x, up to the grid's side (5 cells): a long line stays one row of touching balls."""
     length, t, h, curv = p["length"], p["thickness"], p["height"], p["curvature"]
-    if length > GRID_CELLS + 1e-9:
-        n = length / 2 / np.sqrt(2.0)
-        return polyline(L, [[C - n, C - n], [C + n, C + n]], t / 2, (0, h))
     x0, x1 = span(length)
     yc = centre_for(t)
     xs = np.linspace(x0 + 0.5, x1 - 0.5, 25) if length > 1 else np.array([C, C])
@@ -260,7 +257,7 @@ TEMPLATES: dict[str, Template] = {t.name: t for t in [
              {"length": 5.0, "thickness": 0.7, "height": 1.0}, ("cross x", "letter x", "x shape", "an x")),
     Template("line", "a straight line: one long thin bar or rod lying flat on the table", _line,
              {"length": 4.0, "thickness": 1.0, "height": 1.0, "curvature": 0.0}, ("bar", "rod", "stick", "straight line"),
-             {"length": (1.0, 7.0)}),
+             {"length": (1.0, 5.0)}),
     Template("flower", "a flower with round petals around a centre, lying flat", _flower,
              {"height": 1.0, "petal_size": 0.8, "petals": 5.0, "radius": 1.6, "centre_height": 1.0},
              ("daisy", "blossom")),
@@ -278,9 +275,10 @@ TEMPLATES: dict[str, Template] = {t.name: t for t in [
              {"radius": 1.6, "height": 4.0, "thickness": 0.9}, ("vase", "pot", "jar", "urn")),
     # everyday shapes
     Template("ring", "a ring or circle: a round loop with a hole in the middle, lying flat", _ring,
-             {"radius": 2.3, "thickness": 1.0, "height": 1.0}, ("circle", "donut", "doughnut", "loop", "o")),
+             {"radius": 2.3, "thickness": 1.0, "height": 1.0}, ("circle", "donut", "doughnut", "loop")),
     Template("triangle", "a flat triangle with three corners", _triangle,
-             {"width": 5.0, "length": 4.0, "height": 1.0}, ("wedge",)),
+             {"width": 5.0, "length": 4.0, "height": 1.0}, ("wedge",),
+             {"width": (3.0, 5.0), "length": (2.0, 5.0)}),  # smaller, its tip is less than a third of a cell
     Template("star", "a five-pointed star lying flat", _star,
              {"radius": 2.5, "inner": 0.45, "height": 1.0}, ("starfish",)),
     Template("cube", "a cube or box: a solid block with square sides", _cube,
@@ -302,7 +300,13 @@ TEMPLATES: dict[str, Template] = {t.name: t for t in [
     Template("heart", "a heart: two round lobes on top of a point, lying flat", _heart,
              {"radius": 1.6, "height": 1.0}, ("love heart",)),
     Template("bowl", "a bowl: a shallow open dish with low walls around a base", _bowl,
-             {"radius": 2.6, "height": 2.0, "thickness": 0.9}, ("dish", "cup")),
+             {"radius": 2.6, "height": 2.0, "thickness": 0.9}, ("dish",)),
     Template("ball", "a ball or sphere: a round solid lump", _ball,
              {"radius": 1.5}, ("sphere", "orb", "lump", "dome")),
 ]}
+
+# the wider library (objects, animals, letters, digits from ASCII maps); 'o' went from ring to letter_o
+# and 'cup' from bowl to cup. Imported here, at the end, because the library builds on Template above.
+from pipeline.prior.library import library_templates  # noqa: E402
+
+TEMPLATES.update({t.name: t for t in library_templates()})
