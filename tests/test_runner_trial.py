@@ -156,13 +156,58 @@ def test_llm_failing_every_retry_fails_the_trial_with_steps_intact(script_subgoa
     ev = r.events()
     refine = [e for e in ev if e["kind"] == "refine"]
     assert [e["outcome"] for e in refine] == ["failed", "failed"]
-    # every attempt is in the log: 1 + 1 retry; the same request again is answered by the reply cache
-    # (failures are cached too, so that a recorded trial replays exactly)
+    # every attempt is in the log: 1 + 1 retry per request; an outage is not an answer, so it is never
+    # cached (a resumed trial asks again) and the second request is sent again
     replies = [e for e in ev if e["kind"] == "llm" and e.get("type") == "llm_reply" and e.get("role") == "subgoal"]
-    assert len(replies) == 2 and all(not e["valid"] and "scripted outage" in e["error"] for e in replies)
+    assert len(replies) == 4 and all(not e["valid"] and "scripted outage" in e["error"] for e in replies)
     results = [e for e in ev if e["kind"] == "llm" and e.get("type") == "llm_result" and e.get("role") == "subgoal"]
-    assert [(e["ok"], e["cached"]) for e in results] == [(False, False), (False, True)]
+    assert [(e["ok"], e["cached"], e.get("unreachable")) for e in results] == [(False, False, True)] * 2
     assert ev[-1]["kind"] == "status" and ev[-1]["status"] == "failed"
+
+
+class _DyingLLM:
+    """An LLM (is_llm) that plans by the rules and stops answering at the sub-goal role."""
+
+    @staticmethod
+    def make(cfg, writer):
+        from pipeline.llm.base import BackendError
+        from pipeline.llm.rule import RuleReasoner
+
+        class Dying(RuleReasoner):
+            is_llm = True
+            name = "dying"
+
+            def _complete(self, messages, request):
+                if request.role == "subgoal":
+                    raise BackendError("connection refused (scripted: the server went away)")
+                return super()._complete(messages, request)
+
+        return Dying(prior=cfg.prior, seed=cfg.seed, max_retries=1, cache_dir=str(writer.root / "llm_cache"))
+
+
+def test_an_llm_that_stops_answering_fails_the_trial_with_its_reason(tmp_path, checkpoint, monkeypatch):
+    from pipeline.runner import trial as trial_mod
+
+    monkeypatch.setattr(trial_mod, "make_backend_for", _DyingLLM.make)
+    meta = run_trial(_pipeline_cfg(checkpoint), tmp_path / "t")
+    assert meta["status"] == "failed"
+    assert "'dying' stopped answering (subgoal request)" in meta["reason"] and "--fallback rule" in meta["reason"]
+    assert "connection refused" in meta["reason"]
+    r = TrialReader(tmp_path / "t")
+    assert [s.index for s in r.steps()] == [0, 1, 2, 3]  # the placements stay
+    assert not any(e["kind"] == "refine" for e in r.events())  # no iteration was counted as a failed reply
+
+
+def test_with_fallback_rule_the_rule_reasoner_answers_and_it_is_recorded(tmp_path, checkpoint, monkeypatch):
+    from pipeline.runner import trial as trial_mod
+
+    monkeypatch.setattr(trial_mod, "make_backend_for", _DyingLLM.make)
+    meta = run_trial(_pipeline_cfg(checkpoint, llm_fallback="rule"), tmp_path / "t")
+    assert meta["status"] == "done" and meta["config"]["llm_fallback"] == "rule"
+    ev = TrialReader(tmp_path / "t").events()
+    fallbacks = [e for e in ev if e["kind"] == "llm" and e.get("type") == "llm_fallback"]
+    assert fallbacks and all(e["role"] == "subgoal" and e["fallback"] == "rule" for e in fallbacks)
+    assert "connection refused" in fallbacks[0]["reason"]
 
 
 def test_replay_backend_without_recordings_fails_at_the_first_subgoal(tmp_path, checkpoint):
@@ -174,7 +219,7 @@ def test_replay_backend_without_recordings_fails_at_the_first_subgoal(tmp_path, 
     meta = run_trial(cfg, tmp_path / "t")
     assert meta["status"] == "failed" and "replay cache miss" in meta["reason"]
     plan = read_json(tmp_path / "t" / "plan.json")
-    assert plan["iterations"][0]["fallback"].startswith("no valid answer")
+    assert plan["iterations"][0]["no_answer"].startswith("no valid answer")
     assert [s.index for s in TrialReader(tmp_path / "t").steps()] == [0, 1, 2, 3]
     assert list(cache.iterdir()) == []  # replay never writes the cache it reads
 

@@ -11,11 +11,13 @@ import importlib
 import sys
 
 from pipeline.common.errors import InputError
+from pipeline.llm.guard import BackendUnavailable
 
 # Modules that add subcommands, in the order they appear in --help.
 COMMAND_MODULES = (
     "pipeline.cli.run_cmd",      # run, trials, oracle, import
     "pipeline.cli.plan_cmd",     # plan
+    "pipeline.cli.prior_cmd",    # prior list, prior calibrate
     "pipeline.cli.world_cmd",    # world demo
     "pipeline.cli.train_cmd",    # train
     "evaluation.cli",            # score, plot
@@ -49,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rc = args.func(args)
     except InputError as e:
+        print(f"sculpt {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except BackendUnavailable as e:  # an LLM that was asked for stopped answering, and no fallback was asked for
         print(f"sculpt {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

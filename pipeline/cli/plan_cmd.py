@@ -18,6 +18,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="backend option, repeatable (e.g. base_url=http://127.0.0.1:8080/v1, model=..., "
                         "cache_dir=replies/, max_retries=2); values parse as JSON when they can")
     p.add_argument("--prior", default="templates", help="shape prior: templates (default) or point_e")
+    p.add_argument("--nearest", action="store_true",
+                   help="plan the template library's nearest shape where the prompt matches none well enough "
+                        "(without it such a prompt is refused with exit 2, naming the nearest)")
+    p.add_argument("--fallback", choices=("rule",), default=None,
+                   help="where the LLM stops answering, let the rule-based reasoner answer (recorded); "
+                        "without it the command fails with the reason")
     p.add_argument("--seed", type=int, default=0, help="seed for every random choice (default 0)")
     p.add_argument("--max-iterations", type=int, default=20, help="iteration cap of Algorithm 1 (default 20)")
     p.add_argument("--out", default=None, help="also write the plan to this file (plan.json)")
@@ -47,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
         backend = make_backend(args.llm, **options)
     except (TypeError, ValueError) as e:
         raise InputError(f"bad option for LLM backend '{args.llm}': {e}", field="--llm-option") from None
-    cfg = PlannerConfig(max_iterations=args.max_iterations, prior=args.prior, seed=args.seed)
+    from pipeline.llm.guard import guarded
+
+    backend = guarded(backend, args.fallback, prior=args.prior, seed=args.seed)
+    cfg = PlannerConfig(max_iterations=args.max_iterations, prior=args.prior, seed=args.seed, nearest=args.nearest)
 
     log = None
     if args.log:
@@ -62,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
             append_jsonl(log_path, {"time": time.time(), "kind": kind, **record})
 
     result = plan(args.prompt, backend, cfg, log=log)
-    result["config"] = {**result["config"], "llm": args.llm, "llm_options": options, "command": "sculpt plan"}
+    result["config"] = {**result["config"], "llm": args.llm, "llm_options": options, "fallback": args.fallback,
+                        "command": "sculpt plan"}
     if args.out:
         write_json(args.out, result)
     print(f"plan: {len(result['cells'])} cells, stopped by {result['stopped']}, "

@@ -40,6 +40,9 @@ def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool) -> None:
     p.add_argument("--world-backend", default=TrialConfig.world_backend, metavar="NAME",
                    help="the clay world by registry name (default 'sim', the simulator; a robot registers its own)")
     p.add_argument("--prior", default="templates", help="text-to-shape prior: templates or point_e")
+    p.add_argument("--nearest", action="store_true",
+                   help="sculpt the template library's nearest shape where the prompt matches none well enough "
+                        "(without it such a prompt is refused, naming the nearest)")
     p.add_argument("--goal", metavar="FILE", help="a goal cloud (.ply, .npy, or .npz with 'points'; metres, table at "
                                                  "z = 0) for goal.ply instead of the smooth goal of the prompt")
     p.add_argument("--max-refine-steps", type=int, default=TrialConfig.max_refine_steps,
@@ -48,6 +51,9 @@ def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool) -> None:
         p.add_argument("--llm", default="rule", help="reasoner: rule (offline default), openai, gemini, gguf, replay")
         p.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE",
                        help="backend option, e.g. base_url=http://127.0.0.1:8080/v1 or model=...; repeatable")
+        p.add_argument("--fallback", choices=("rule",), default=None,
+                       help="where the LLM stops answering mid-trial, let the rule-based reasoner answer (recorded); "
+                            "without it the trial fails with the reason")
         p.add_argument("--action-model", metavar="CKPT",
                        help="grasp model checkpoint from `sculpt train actions` (default: $CLAYSCULPT_ACTION_MODEL, "
                             "else the packaged ci-preset model pipeline/action_model/checkpoints/cluster-dm-frozen-ci.pt)")
@@ -88,10 +94,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="trials a worker process runs before it is replaced (default 4; 1: a fresh process each)")
     t.add_argument("--address", help="ray: address of a running Ray cluster (default: start a local Ray)")
     t.add_argument("--prior", default="templates", help="text-to-shape prior: templates or point_e")
+    t.add_argument("--nearest", action="store_true",
+                   help="sculpt the nearest template where a prompt matches none well enough (else refused)")
     t.add_argument("--max-refine-steps", type=int, default=TrialConfig.max_refine_steps,
                    help=f"refinement actions (grasps, presses) at most (default {TrialConfig.max_refine_steps})")
     t.add_argument("--llm", default="rule", help="pipeline trials: reasoner (rule, openai, gemini, gguf, replay)")
     t.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE", help="backend option; repeatable")
+    t.add_argument("--fallback", choices=("rule",), default=None,
+                   help="pipeline trials: the rule-based reasoner answers where the LLM stops answering (recorded)")
     t.add_argument("--action-model", metavar="CKPT", help="pipeline trials: grasp model checkpoint "
                                                           "(default as for `sculpt run`)")
     t.add_argument("--grasps", choices=GRASP_SOURCES, default=TrialConfig.grasps,
@@ -121,11 +131,11 @@ def _config_from_args(args: argparse.Namespace):
         raise InputError("--prompt is required (or --resume DIR)")
     kw = dict(prompt=args.prompt, seed=args.seed, preset=args.preset, source=args.source, prior=args.prior,
               max_refine_steps=args.max_refine_steps, world=dict(parse_override(o) for o in args.world),
-              world_backend=args.world_backend, goal_file=args.goal)
+              world_backend=args.world_backend, goal_file=args.goal, nearest=args.nearest)
     if args.source == "pipeline":
         model = args.action_model or (default_action_model() if args.max_refine_steps > 0 else None)
         kw.update(llm=args.llm, llm_options=dict(parse_override(t) for t in args.llm_option), action_model=model,
-                  grasps=args.grasps)
+                  grasps=args.grasps, llm_fallback=args.fallback)
     else:
         kw.update(oracle_candidates=args.candidates, oracle_presses=args.presses)
     return TrialConfig(**kw)
@@ -175,13 +185,20 @@ def _trials(args: argparse.Namespace) -> int:
                       world_backend=args.world_backend, oracle_presses=args.presses, grasps=args.grasps,
                       executor=args.executor, workers=workers, trials_per_worker=args.trials_per_worker,
                       address=args.address, llm=args.llm, llm_options=dict(parse_override(o) for o in args.llm_option),
-                      prior=args.prior, max_refine_steps=args.max_refine_steps,
+                      prior=args.prior, nearest=args.nearest, llm_fallback=args.fallback,
+                      max_refine_steps=args.max_refine_steps,
                       action_model=args.action_model or (default_action_model() if args.max_refine_steps > 0 else None),
                       oracle_candidates=args.candidates)
     if any(t.source == "pipeline" for t in cfg.trials):  # before any world runs
         from pipeline.llm import preflight
 
         preflight(cfg.llm, **cfg.llm_options)
+    from pipeline.prior import check_prompt
+    from pipeline.runner.trial import needs_template
+
+    for spec in cfg.trials:  # a prompt the library has no shape for stops the batch before any world runs
+        if needs_template(cfg.trial_config(spec)):
+            check_prompt(spec.prompt, cfg.prior, cfg.nearest)
     rows = run_batch(cfg, args.out, progress=not args.no_progress, command=sys.argv)
     print_summary(rows)
     return 0 if all(r["status"] == "done" for r in rows) else 1

@@ -4,7 +4,8 @@ A backend only has to turn chat messages into reply text (``_complete``); everyt
 and shared: JSON extraction from prose or code fences, JSON-schema validation plus per-role semantic
 checks, retries with the validation error appended, the reply cache (exact replay without the
 model) and logging of every request and reply. ``ask`` never raises for a bad reply, a timeout or a
-connection error: after the last failure it returns ``LLMReply(ok=False, reason=...)``.
+connection error: after the last failure it returns ``LLMReply(ok=False, reason=...)``, with
+``unreachable`` set when no attempt got any reply text (pipeline.llm.guard decides what that means).
 
 Log records (passed to ``log(record)``) are plain JSON dicts with ``"type"`` one of
 ``llm_request``, ``llm_reply``, ``llm_result``; they never use the keys ``kind``, ``t`` or ``time``
@@ -89,10 +90,12 @@ class LLMReply:
     reason: str | None = None
     cached: bool = False
     not_sent: bool = False  # the request could not fit the backend's known context, so it was never sent
+    unreachable: bool = False  # every attempt failed in transport (no reply text at all): the backend is not answering
 
     def to_dict(self) -> dict:
-        return {"ok": self.ok, "value": self.value, "raw": list(self.raw), "attempts": self.attempts,
-                "reason": self.reason}
+        out = {"ok": self.ok, "value": self.value, "raw": list(self.raw), "attempts": self.attempts,
+               "reason": self.reason}
+        return {**out, "unreachable": True} if self.unreachable else out
 
 
 class ReplyCache:
@@ -273,6 +276,7 @@ class LLMBackend:
         attempts = 0
         value = None
         not_sent = refused = False
+        transport_failures = 0
         for attempt in range(1 + self.max_retries):
             to_send, budget = self._fit_messages(messages, request, attempt, reason)
             if to_send is None:
@@ -296,6 +300,7 @@ class LLMBackend:
                 reason = (f"backend error: {e}" if isinstance(e, BackendError)
                           else f"backend failure: {type(e).__name__}: {e}")
                 raw.append("")
+                transport_failures += isinstance(e, BackendError) and not isinstance(e, ContextExceeded)
                 self._log(log, {"type": "llm_reply", "role": request.role, "attempt": attempts, "raw": "",
                                 "valid": False, "error": reason})
                 if isinstance(e, ContextExceeded):  # the same request cannot succeed; the caller may refit it
@@ -323,10 +328,12 @@ class LLMBackend:
             messages = to_send + [{"role": "assistant", "content": text[:4000]},
                                   {"role": "user", "content": retry_message(reason)}]
         reply = LLMReply(ok=value is not None, value=value, raw=raw, attempts=attempts, not_sent=not_sent,
+                         unreachable=value is None and attempts > 0 and transport_failures == attempts,
                          reason=None if value is not None else (reason if not_sent else
                                                                 f"rejected after {attempts} attempt(s): {reason}"))
         self._log(log, {"type": "llm_result", "role": request.role, "cached": False, "key": key, **reply.to_dict()})
-        if self.cache is not None and not (not_sent or refused):  # a refit request may still get an answer
+        # a request that never got through, or that a refit may still answer, is not an answer to keep
+        if self.cache is not None and not (not_sent or refused or reply.unreachable):
             self.cache.put(key, {"backend": self.name, "model": self.model, "role": request.role,
                                  "request_hash": request.request_hash(), "prompt": request.prompt,
                                  "schema": request.schema, "reply": reply.to_dict()})

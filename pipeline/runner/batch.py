@@ -68,6 +68,8 @@ class BatchConfig:
     llm: str = "rule"  # pipeline trials: LLM backend
     llm_options: dict = field(default_factory=dict)  # pipeline trials: backend options
     prior: str = "templates"  # text-to-shape prior
+    nearest: bool = False  # every trial: the prior's nearest template where a prompt matches none well enough
+    llm_fallback: str | None = None  # pipeline trials: 'rule' answers where the LLM stops answering
     action_model: str | None = None  # pipeline trials: grasp model checkpoint
     grasps: str = TrialConfig.grasps  # pipeline trials: grasps from the 'model', the 'rule', or 'model_or_rule'
     max_refine_steps: int = TrialConfig.max_refine_steps  # refinement actions at most, every trial
@@ -80,11 +82,11 @@ class BatchConfig:
     def trial_config(self, spec: TrialSpec) -> TrialConfig:
         """The TrialConfig of one trial of the batch."""
         kw = dict(prompt=spec.prompt, seed=int(spec.seed), preset=self.preset, world=dict(self.world),
-                  world_backend=self.world_backend, source=spec.source, prior=self.prior,
+                  world_backend=self.world_backend, source=spec.source, prior=self.prior, nearest=bool(self.nearest),
                   max_refine_steps=int(self.max_refine_steps))
         if spec.source == "pipeline":
             kw.update(llm=self.llm, llm_options=dict(self.llm_options), action_model=self.action_model,
-                      grasps=self.grasps)
+                      grasps=self.grasps, llm_fallback=self.llm_fallback)
         else:
             kw.update(oracle_candidates=int(self.oracle_candidates), oracle_presses=int(self.oracle_presses))
         return TrialConfig(**kw)

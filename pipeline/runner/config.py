@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 GRASP_SOURCES = ("model", "rule", "model_or_rule")  # TrialConfig.grasps
 # fields a source never reads: a stored trial that differs only in them is the same trial
-UNUSED_BY = {"oracle": ("grasps",), "pipeline": ("oracle_candidates", "oracle_presses", "oracle_min_gain")}
+UNUSED_BY = {"oracle": ("grasps", "llm_fallback"), "pipeline": ("oracle_candidates", "oracle_presses", "oracle_min_gain")}
 
 
 @dataclass
@@ -22,6 +22,8 @@ class TrialConfig:
     llm: str = "rule"  # LLM backend (pipeline.llm registry): rule, openai, gemini, gguf, replay
     llm_options: dict = field(default_factory=dict)  # options of the backend (base_url, model, ...)
     prior: str = "templates"  # text-to-shape prior: templates or point_e
+    nearest: bool = False  # sculpt the prior's nearest template where the prompt matches none well enough
+    llm_fallback: str | None = None  # 'rule': the rule-based reasoner answers where the LLM stops answering
     action_model: str | None = None  # checkpoint of the grasp model (sculpt train actions); pipeline only
     # pipeline: grasps from the action 'model', from the geometric 'rule' (a baseline), or 'model_or_rule': the
     # model's grasp, and the rule's where the grasp check rejects the model's (each step records which)
@@ -75,6 +77,12 @@ class TrialConfig:
         if self.world_backend not in WORLDS:
             raise InputError(f"unknown clay world. Registered: {', '.join(WORLDS.names())}", field="world_backend",
                              value=self.world_backend)
+        if self.llm_fallback is not None:
+            from pipeline.llm.guard import FALLBACKS
+
+            if self.llm_fallback not in FALLBACKS:
+                raise InputError(f"unknown fallback reasoner. Available: {', '.join(FALLBACKS)}",
+                                 field="llm_fallback", value=self.llm_fallback)
         if self.goal_file is not None:
             from .goal import load_goal_file
 

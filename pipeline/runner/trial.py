@@ -21,6 +21,7 @@ import numpy as np
 from pipeline.common.config import to_dict
 from pipeline.common.errors import InputError
 from pipeline.common.io import read_json
+from pipeline.llm.guard import BackendUnavailable
 from pipeline.trial import TrialReader, TrialWriter, layout
 
 from .config import TrialConfig
@@ -90,8 +91,18 @@ def run_trial(cfg: TrialConfig, out: str | Path, *, resume: bool = False,
         from pipeline.llm import preflight
 
         preflight(cfg.llm, **cfg.llm_options)
+    if needs_template(cfg):
+        from pipeline.prior import check_prompt
+
+        check_prompt(cfg.prompt, cfg.prior, cfg.nearest)  # a prompt the library has no shape for: exit 2 here
     with trial_lock(out):  # one writer per trial folder (TrialBusy for a second one)
         return _run_locked(cfg, out, resume, on_step)
+
+
+def needs_template(cfg: TrialConfig) -> bool:
+    """Whether the trial plans from the shape prior alone: the oracle without a goal file of its own, and
+    the pipeline with the rule-based reasoner (an LLM plans the prompt itself, or asks the prior later)."""
+    return (cfg.source == "oracle" and not cfg.goal_file) or (cfg.source == "pipeline" and cfg.llm == "rule")
 
 
 def _run_locked(cfg: TrialConfig, out: Path, resume: bool, on_step) -> dict:
@@ -104,7 +115,7 @@ def _run_locked(cfg: TrialConfig, out: Path, resume: bool, on_step) -> dict:
             sculpt_oracle(cfg, writer, timings, on_step=on_step)
         else:
             _sculpt_pipeline(cfg, writer, timings, on_step=on_step)
-    except TrialFailed as e:
+    except (TrialFailed, BackendUnavailable) as e:  # recorded, steps kept; resume once the backend answers
         writer.event("error", reason=str(e))
         writer.set_status("failed", reason=str(e), timings=timings.seconds)
         return writer.meta()
@@ -141,6 +152,15 @@ def make_backend_for(cfg: TrialConfig, writer: TrialWriter):
     return make_backend(cfg.llm, **options)
 
 
+def guarded_backend_for(cfg: TrialConfig, writer: TrialWriter):
+    """The trial's reasoner (make_backend_for) guarded: a backend that stops answering fails the trial
+    (pipeline.llm.guard.BackendUnavailable), or with ``cfg.llm_fallback`` the rule-based reasoner answers."""
+    from pipeline.llm.guard import guarded
+
+    return guarded(make_backend_for(cfg, writer), cfg.llm_fallback, prior=cfg.prior, seed=cfg.seed,
+                   cache_dir=str(writer.root / "llm_cache"))
+
+
 def get_plan(cfg: TrialConfig, writer: TrialWriter, backend, timings: Timings) -> dict:
     """plan.json of the trial: read when resuming, else made by Algorithm 1 and written."""
     from pipeline.planner import PlannerConfig, plan
@@ -149,7 +169,8 @@ def get_plan(cfg: TrialConfig, writer: TrialWriter, backend, timings: Timings) -
     if path.exists():
         return read_json(path)
     with timings.stage("planning"):
-        result = plan(cfg.prompt, backend, PlannerConfig(prior=cfg.prior, seed=cfg.seed), log=_llm_logger(writer))
+        result = plan(cfg.prompt, backend, PlannerConfig(prior=cfg.prior, seed=cfg.seed, nearest=cfg.nearest),
+                      log=_llm_logger(writer))
     writer.write_plan(result)
     if not result["cells"]:
         raise TrialFailed(f"the planner placed no cells ({result.get('stopped', 'no reason given')})")
@@ -283,7 +304,7 @@ def _sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on
 
     from .goal import trial_goal
 
-    backend = make_backend_for(cfg, writer)
+    backend = guarded_backend_for(cfg, writer)
     plan = get_plan(cfg, writer, backend, timings)
     trial_goal(cfg, writer, plan["cells"])  # for evaluation only: the reasoner never sees it
     rec = coarse_stage(cfg, writer, timings, plan["cells"], on_step)
