@@ -72,3 +72,15 @@ def test_the_oracle_with_a_goal_file_needs_no_template(tmp_path):
     assert needs_template(TrialConfig(prompt="X", source="oracle"))
     assert needs_template(TrialConfig(prompt="X", source="pipeline", llm="rule"))
     assert not needs_template(TrialConfig(prompt="X", source="pipeline", llm="replay"))
+
+
+def test_the_sheet_draws_the_named_templates_and_refuses_unknown_ones(tmp_path, capsys):
+    png = tmp_path / "sheet.png"
+    assert main(["prior", "sheet", "--out", str(png), "--only", "house,letter_a"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from matplotlib.image import imread
+
+    img = imread(png)
+    assert img.shape[0] > img.shape[1] // 8 and (img[..., :3] < 0.9).any()  # something was drawn
+    assert main(["prior", "sheet", "--out", str(png), "--only", "house,hovse"]) == 2
+    assert "hovse" in capsys.readouterr().err

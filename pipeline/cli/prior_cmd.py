@@ -14,6 +14,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     psub.required = True
     ls = psub.add_parser("list", help="every template: name, aliases, description")
     ls.set_defaults(func=_list)
+    sh = psub.add_parser("sheet", help="a PNG of every template's ball occupancy (iso above top view)")
+    sh.add_argument("--out", required=True, help="PNG file to write")
+    sh.add_argument("--only", default=None, help="comma-separated template names (default: all)")
+    sh.set_defaults(func=_sheet)
     cal = psub.add_parser("calibrate", help="sweep the match threshold on pipeline/prior/calibration/ "
                                             "(paraphrases, unmatched prompts) and test it on the everyday prompts")
     cal.add_argument("--out", help="write the full report (sweep, every everyday prompt) as JSON here")
@@ -27,6 +31,19 @@ def _list(args: argparse.Namespace) -> int:
     for t in TEMPLATES.values():
         aliases = f" ({', '.join(t.aliases)})" if t.aliases else ""
         print(f"{t.name}{aliases}: {t.description}")
+    return 0
+
+
+def _sheet(args: argparse.Namespace) -> int:
+    from pipeline.common.errors import InputError
+    from pipeline.prior.sheet import draw_sheet
+    from pipeline.prior.shapes import TEMPLATES
+
+    names = [n.strip() for n in args.only.split(",")] if args.only else list(TEMPLATES)
+    unknown = [n for n in names if n not in TEMPLATES]
+    if unknown:
+        raise InputError("no such template (sculpt prior list)", field="--only", value=unknown)
+    print(draw_sheet(names, args.out))
     return 0
 
 
