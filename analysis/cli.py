@@ -31,7 +31,7 @@ def _sources(text: str) -> tuple[str, ...]:
 
 
 def _versions() -> dict:
-    from pipeline.trial.writer import package_versions
+    from pipeline.common.versions import package_versions
 
     return package_versions()
 

@@ -14,10 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .fits import Fit, least_squares, select
+from evaluation.metrics import METRICS
+from evaluation.plots import DPI, margins
 
-DPI = 150
-METRIC_NAMES = {"clip": "CLIP", "pointclip": "PointCLIP-v2"}
+from .fits import Fit, select
+
+METRIC_NAMES = {m.name: m.label for m in METRICS}  # evaluation.metrics' labels
 QUESTION_TITLES = {"prompt": "H. Prompt: how well does the shape match the prompt?",
                    "quality": "H. Quality: the quality of the shape"}
 
@@ -29,17 +31,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _margins(fig, nrows: int, ncols: int, *, top: float, bottom: float, left: float = 0.75, right: float = 0.2,
-             hgap: float = 0.75, wgap: float = 0.65) -> None:
-    """Fixed margins and gaps in inches (cheaper than tight_layout, which draws the figure once more)."""
-    w, h = fig.get_size_inches()
-    avail_h, avail_w = h - top - bottom, w - left - right
-    hspace = hgap * nrows / max(1e-6, avail_h - (nrows - 1) * hgap)
-    wspace = wgap * ncols / max(1e-6, avail_w - (ncols - 1) * wgap)
-    fig.subplots_adjust(left=left / w, right=1 - right / w, top=1 - top / h, bottom=bottom / h,
-                        hspace=hspace, wspace=wspace)
 
 
 def _save(fig, path: Path) -> None:
@@ -78,7 +69,7 @@ def ratings_bars(ratings, path: str | Path, sources: list[str], title: str | Non
     if title:
         fig.suptitle(title, fontsize=12)
     fig.text(0.01, 0.005, "bars: mean of individual answers; error bars: ± population std", fontsize=8)
-    _margins(fig, len(questions), 1, top=0.8 if title else 0.4, bottom=0.75)
+    margins(fig, len(questions), 1, top=0.8 if title else 0.4, bottom=0.75)
     path = Path(path)
     _save(fig, path)
     return path
@@ -86,49 +77,31 @@ def ratings_bars(ratings, path: str | Path, sources: list[str], title: str | Non
 
 def trajectory_fits(steps, path: str | Path, *, metric: str, source: str, ncols: int = 4) -> list[Fit]:
     """Scatter of ``metric`` score vs step per shape (panels) and template (colours) for one source,
-    with least-squares lines and one shared legend; saves a PNG at ``path`` and returns the fits."""
-    plt = _plt()
+    with least-squares lines and one shared legend (evaluation.plots.draw_trajectories); saves a PNG
+    at ``path`` and returns the fits."""
+    from evaluation.plots import Trajectory, draw_trajectories
+
     sub = select(steps, metric, source)
     shapes = list(dict.fromkeys(sub["shape"].astype(str)))
     templates = list(dict.fromkeys(sub["template"].astype(str)))
-    colours = plt.get_cmap("tab10")
-    ncols = max(1, min(ncols, len(shapes)))
-    nrows = int(np.ceil(len(shapes) / ncols))
-    legend_cols = min(3, len(templates))
-    legend_h = 0.28 * int(np.ceil(len(templates) / legend_cols)) + 0.25
-    fig, axes = plt.subplots(nrows, ncols, figsize=(max(8.0, 4.6 * ncols), 3.6 * nrows + legend_h + 0.4),
-                             squeeze=False)
-    fits: list[Fit] = []
-    for idx, shape in enumerate(shapes):
-        ax = axes[idx // ncols, idx % ncols]
-        for ti, template in enumerate(templates):
+    panels: dict[str, list[Trajectory]] = {}
+    for shape in shapes:
+        panels[shape] = []
+        for template in templates:
             d = sub[(sub["shape"].astype(str) == shape) & (sub["template"].astype(str) == template)]
             if d.empty:
                 continue
-            colour = colours(ti % 10)
-            numbered = d[~d["is_final"].astype(bool)]
-            final = d[d["is_final"].astype(bool)]
-            ax.scatter(numbered["step"], numbered["score"], s=12, alpha=0.6, color=colour)
-            if not final.empty:
-                ax.scatter(final["step"], final["score"], s=50, marker="*", color=colour, edgecolor="black",
-                           linewidth=0.4)
-            fit = Fit(metric, source, shape, template, *least_squares(numbered["step"], numbered["score"]),
-                      n=int(len(numbered)))
-            fits.append(fit)
-            if fit.slope is not None:
-                xs = np.array([numbered["step"].min(), numbered["step"].max()], dtype=float)
-                ax.plot(xs, fit.slope * xs + fit.intercept, color=colour, linewidth=1.6)
-        ax.set_title(shape, fontsize=11)
-        ax.set_xlabel("step")
-        ax.set_ylabel(f"{METRIC_NAMES.get(metric, metric)} cosine similarity")
-        ax.grid(alpha=0.3)
-    for idx in range(len(shapes), nrows * ncols):
-        axes[idx // ncols, idx % ncols].axis("off")
-    handles = [plt.Line2D([], [], color=colours(ti % 10), marker="o", linewidth=1.6) for ti in range(len(templates))]
-    fig.legend(handles, templates, loc="lower center", ncol=legend_cols, fontsize=9, frameon=False,
-               title="prompt template (slopes and R² in the fits table)", title_fontsize=9)
-    fig.suptitle(f"{METRIC_NAMES.get(metric, metric)} score vs step, source '{source}'", fontsize=12)
-    _margins(fig, nrows, ncols, top=0.6, bottom=legend_h + 0.62, left=0.85, hgap=0.85, wgap=1.0)
-    path = Path(path)
-    _save(fig, path)
+            numbered, final = d[~d["is_final"].astype(bool)], d[d["is_final"].astype(bool)]
+            panels[shape].append(Trajectory(template, numbered["step"].tolist(), numbered["score"].tolist(),
+                                            final["step"].tolist(), final["score"].tolist()))
+    name = METRIC_NAMES.get(metric, metric)
+    lines = draw_trajectories(panels, [path], label=name, title=f"{name} score vs step, source '{source}'",
+                              legend_title="prompt template (slopes and R² in the fits table)", ncols=ncols)
+    fits = []
+    for shape, trajectories in panels.items():
+        for t in trajectories:
+            fit = lines[(shape, t.template)]
+            fits.append(Fit(metric, source, shape, t.template, *((None,) * 3 if fit is None else
+                                                                   (fit.slope, fit.intercept, fit.r2)),
+                            n=len(t.steps)))
     return fits

@@ -1,8 +1,9 @@
 """Score-vs-step least-squares lines from the scores.json trajectories (the paper's CLIP-fit figure).
 
 Per source, shape and prompt template, the numbered steps of every trial of that shape are
-pooled and a line score = slope * step + intercept is fitted; R^2 = 1 - SS_res / SS_tot, None
-when the score is constant. The 'final' entry repeats the last state and is not fitted.
+pooled and a line score = slope * step + intercept is fitted by evaluation.fits.fit_line (the one fit
+of the project: R^2 the squared Pearson correlation, None when the score is constant). The 'final'
+entry repeats the last state and is not fitted.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from evaluation.fits import fit_line
 
 
 @dataclass
@@ -28,15 +31,8 @@ class Fit:
 
 def least_squares(x, y) -> tuple[float | None, float | None, float | None]:
     """(slope, intercept, r2) of y (N,) on x (N,); all None with fewer than 2 distinct x."""
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    if len(x) < 2 or np.ptp(x) == 0:
-        return None, None, None
-    slope, intercept = np.polyfit(x, y, 1)
-    ss_tot = float(((y - y.mean()) ** 2).sum())
-    ss_res = float(((y - (slope * x + intercept)) ** 2).sum())
-    r2 = 1 - ss_res / ss_tot if ss_tot > 0 else None
-    return float(slope), float(intercept), r2
+    fit = fit_line(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+    return (None, None, None) if fit is None else (fit.slope, fit.intercept, fit.r2)
 
 
 def select(steps, metric: str, source: str):

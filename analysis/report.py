@@ -30,8 +30,9 @@ from .agreement import AlphaConfig, alpha_by_question
 from .fits import compute_fits
 from .welch import welch_table
 
-MEASURES = (("CLIP", "scores", "clip"), ("LLM", "scores", "llm"),
-            ("H. Prompt", "ratings", "prompt"), ("H. Quality", "ratings", "quality"))
+# the Welch tests: the Table 2 scores (labels from evaluation.metrics) and the two human questions
+MEASURES = tuple((label, "scores", key) for key, label in table2.COLUMNS if key in table2.SCORE_COLUMNS) + \
+    tuple((label, "ratings", key) for key, label in table2.QUESTION_COLUMNS)
 
 
 @dataclass
@@ -323,7 +324,7 @@ def report_versions() -> dict[str, str]:
     """Python, platform and the versions of the packages a report depends on."""
     from importlib import metadata
 
-    from pipeline.trial.writer import package_versions
+    from pipeline.common.versions import package_versions
 
     versions = package_versions()
     for name in ("matplotlib", "jinja2"):

@@ -15,10 +15,12 @@ from pathlib import Path
 from pipeline.common.errors import InputError
 from pipeline.common.io import read_json
 
-SCORES_JSON = "scores.json"
-SUMMARY_METRICS = ("clip", "pointclip", "llm", "cd", "emd", "hd", "iou")
+from evaluation.metrics import METRICS, records_of
+from pipeline.trial.layout import SCORES_JSON
+
+SUMMARY_METRICS = METRICS.names()  # the registered metrics (evaluation.metrics), in their order
 ROW_COLUMNS = ("trial", "shape", "source", "seed") + SUMMARY_METRICS
-TRAJECTORY_METRICS = ("clip", "pointclip")
+TRAJECTORY_METRICS = METRICS.trajectory_names()
 
 
 def resolve(path: str | Path) -> Path:
@@ -55,8 +57,8 @@ def load_scores(path: str | Path) -> dict:
     summary = data.get("summary")
     if not isinstance(summary, dict):
         raise InputError("expected an object of summary metrics", file=name, field="summary", value=summary)
-    for metric in SUMMARY_METRICS:
-        _number(summary.get(metric), name, f"summary.{metric}", integer=metric == "llm")
+    for metric, record in records_of([{**data, "_file": name}]).items():
+        _number(summary.get(metric), name, f"summary.{metric}", integer=record.integer)
     for metric in TRAJECTORY_METRICS:
         block = data.get(metric)
         if block is None:
@@ -92,18 +94,20 @@ def load_many(paths) -> list[dict]:
 
 
 def summary_rows(scores: list[dict]):
-    """One row per trial: trial, shape, source, seed and the summary metrics (NaN where null)."""
+    """One row per trial: trial, shape, source, seed and a column per metric record the files carry
+    (evaluation.metrics; NaN where null)."""
     import numpy as np
     import pandas as pd
 
+    metrics = list(records_of(scores))
     rows = []
     for s in scores:
         row = {"trial": s["trial"], "shape": s["shape"], "source": s["source"], "seed": s.get("seed")}
-        for metric in SUMMARY_METRICS:
+        for metric in metrics:
             v = s["summary"].get(metric)
             row[metric] = np.nan if v is None else float(v)
         rows.append(row)
-    return pd.DataFrame(rows, columns=list(ROW_COLUMNS))
+    return pd.DataFrame(rows, columns=["trial", "shape", "source", "seed", *metrics])
 
 
 def step_rows(scores: list[dict]):

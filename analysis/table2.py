@@ -15,9 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+from evaluation.metrics import METRICS
+
 ALL = "all shapes"
-COLUMNS = (("clip", "CLIP"), ("llm", "LLM"), ("prompt", "H. Prompt"), ("quality", "H. Quality"))
-DIGITS = {"clip": 3, "llm": 2, "prompt": 2, "quality": 2}
+SCORE_COLUMNS = ("clip", "llm")  # the paper's Table 2 scores (their labels and digits: evaluation.metrics)
+QUESTION_COLUMNS = (("prompt", "H. Prompt"), ("quality", "H. Quality"))
+COLUMNS = tuple((m, METRICS.get(m).label) for m in SCORE_COLUMNS) + QUESTION_COLUMNS
+DIGITS = {**{m: METRICS.get(m).digits for m in SCORE_COLUMNS}, "prompt": 2, "quality": 2}
 DEFAULT_LABELS = {"pipeline": "Full Pipeline", "oracle": "Human Oracle"}
 
 

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from evaluation.metrics import METRICS
+
+TRAJECTORY_METRICS = METRICS.trajectory_names()
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("score", help="write each trial's scores.json (CLIP, PointCLIP-v2, LLM rating, fits, geometry)",
@@ -36,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     f = psub.add_parser("clip-fits", help="score-vs-step scatter with lines of best fit, per shape and template")
     f.add_argument("trials", nargs="+", metavar="TRIAL", help="scored trial directories (or scores.json files)")
     f.add_argument("--out", required=True, help="output folder (PNG, PDF and a JSON of the fits)")
-    f.add_argument("--metric", default="clip", choices=("clip", "pointclip"))
+    f.add_argument("--metric", default="clip", choices=TRAJECTORY_METRICS,
+                   help="a metric scored at every step (evaluation.metrics)")
     f.add_argument("--template", action="append", default=None, help="only this template (repeatable)")
     f.set_defaults(func=_plot_fits)
 

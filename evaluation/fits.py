@@ -2,7 +2,8 @@
 and per shape and template with the points of many trajectories pooled, as the paper's figure.
 
 Only numbered steps enter a fit (the 'final' entry repeats the last state's image and is left out).
-R^2 is the squared Pearson correlation, as scipy.stats.linregress reports it (0 for a constant score).
+R^2 is the squared Pearson correlation, as scipy.stats.linregress reports it; for a constant score it
+is undefined (0 / 0) and is None. This is the one fit of the project: analysis.fits uses it too.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-METRICS = ("clip", "pointclip")
+from .metrics import METRICS as _RECORDS
+
+METRICS = _RECORDS.trajectory_names()  # the metrics scored at every step
 
 
 @dataclass
@@ -22,7 +25,7 @@ class LineFit:
 
     slope: float
     intercept: float
-    r2: float
+    r2: float | None  # None for a constant score
     n: int
 
 
@@ -41,7 +44,7 @@ def fit_line(x: Sequence[float], y: Sequence[float]) -> LineFit | None:
         return None
     slope = sxy / sxx
     intercept = float(y.mean() - slope * x.mean())
-    r2 = 0.0 if syy == 0 else min(1.0, sxy * sxy / (sxx * syy))
+    r2 = None if syy == 0 else min(1.0, sxy * sxy / (sxx * syy))
     return LineFit(slope, intercept, r2, n)
 
 

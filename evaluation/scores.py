@@ -31,6 +31,7 @@ from .clip_models import ClipConfig, WeightsStatus, check_config, load_clip, res
 from .fits import trial_fits
 from .geometry_scores import GeometryConfig, find_goal, geometry_scores
 from .llm_rating import LLMRatingConfig, RatingResult, make_rating_backend, rate_clusters
+from .metrics import METRICS
 from .pointclip import PointClipConfig, check_projection, view_weights
 
 SCHEMA_VERSION = 1
@@ -86,7 +87,7 @@ def config_digest(cfg: ScoreConfig) -> str:
 
 
 def _versions() -> dict:
-    from pipeline.trial.writer import package_versions
+    from pipeline.common.versions import package_versions
 
     return package_versions()
 
@@ -306,12 +307,13 @@ class TrialScorer:
             "source": reader.source,
             "seed": reader.seed,
             "trial_status": reader.status,
-            "summary": {
+            "summary": _summary({
                 "clip": _final_score(clip, self.cfg.clip_default),
                 "pointclip": _final_score(pointclip, self.cfg.pointclip_default),
                 "llm": llm.get("rating"),
                 **{k: (geometry or {}).get(k) for k in ("cd", "emd", "hd", "iou")},
-            },
+            }),
+            "metrics": METRICS.records(),
             "clip": clip,
             "pointclip": pointclip,
             "fits": [],
@@ -328,6 +330,14 @@ class TrialScorer:
         timings["total_s"] = time.perf_counter() - t0
         result["timings"] = {k: round(v, 4) for k, v in timings.items()}
         return result
+
+
+def _summary(values: dict) -> dict:
+    """scores.json's summary: one value (or None) per registered metric, in the registry's order."""
+    unknown = set(values) - set(METRICS.names())
+    if unknown:  # a score computed here must have a metric record
+        raise ValueError(f"summary values without a metric record: {sorted(unknown)}")
+    return {name: values.get(name) for name in METRICS.names()}
 
 
 def _final_score(block: dict, template: str) -> float | None:

@@ -29,7 +29,7 @@ def test_trajectory_fit_edge_cases():
     assert fit_line([1.0], [2.0]) is None
     assert fit_line([2, 2, 2], [1, 2, 3]) is None  # constant step: no line
     flat = fit_line([0, 1, 2, 3], [0.3, 0.3, 0.3, 0.3])
-    assert flat.slope == 0 and flat.intercept == pytest.approx(0.3) and flat.r2 == 0.0
+    assert flat.slope == 0 and flat.intercept == pytest.approx(0.3) and flat.r2 is None  # undefined, 0 / 0
     exact = fit_line([0, 1, 2], [1, 3, 5])
     assert (exact.slope, exact.intercept, exact.r2) == pytest.approx((2, 1, 1))
     with pytest.raises(ValueError):

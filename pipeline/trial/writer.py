@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import platform
 import shutil
 import sys
 import time
@@ -14,26 +13,13 @@ import numpy as np
 
 from pipeline.common.errors import InputError
 from pipeline.common.io import append_jsonl, read_json, write_json, write_ply
+from pipeline.common.versions import package_versions
 
 from . import layout
 
 
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of Python and the packages a result depends on (those importable here)."""
-    from importlib import metadata
-
-    out = {"python": sys.version.split()[0], "platform": platform.platform()}
-    for name in ("claysculpt", "numpy", "scipy", "torch", "taichi", "open3d-cpu", "open3d", "open_clip_torch",
-                 "pandas", "krippendorff", "streamlit", "pyrender", "scikit-image"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
 
 
 def save_png(path: Path, image: np.ndarray) -> None:
