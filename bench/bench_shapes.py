@@ -54,7 +54,8 @@ def measure_trial(trial: str | Path) -> dict:
 
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.pieces import count_pieces
-    from pipeline.runner.trial import config_of_trial, make_world
+    from pipeline.runner.stages import make_world
+    from pipeline.runner.trial import config_of_trial
     from pipeline.trial import TrialReader
     from pipeline.world.actions import execute, recorded
     from pipeline.world.coupling import coupling_link

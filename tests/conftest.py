@@ -42,7 +42,7 @@ def script_subgoals(monkeypatch):
     keeping the sub-goal requests it was sent (``.requests``)."""
     from pipeline.llm.base import BackendError
     from pipeline.llm.rule import RuleReasoner
-    from pipeline.runner import trial as trial_mod
+    from pipeline.runner import pipeline_sculptor
 
     class ScriptedSubgoals(RuleReasoner):
         def __init__(self, reply, **kw):
@@ -65,7 +65,7 @@ def script_subgoals(monkeypatch):
                                          cache_dir=str(writer.root / "llm_cache")))
             return made[-1]
 
-        monkeypatch.setattr(trial_mod, "make_backend_for", make)
+        monkeypatch.setattr(pipeline_sculptor, "make_backend_for", make)
         return made
 
     return install

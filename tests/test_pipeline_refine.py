@@ -14,8 +14,8 @@ import pytest
 from pipeline.cli.main import main
 from pipeline.common.errors import InputError
 from pipeline.runner import TrialConfig
-from pipeline.runner import trial as trial_mod
-from pipeline.runner.trial import Decision, config_of_trial, refine_stage, run_trial
+from pipeline.runner.stages import Decision, coarse_stage, refine_stage
+from pipeline.runner.trial import config_of_trial, run_trial
 from pipeline.subgoal.grasp_check import check_grasp, narrowing_direction
 from pipeline.trial import TrialReader
 from pipeline.world.base import WORLDS, Grasp, Press
@@ -166,7 +166,7 @@ def test_a_press_the_world_refuses_is_logged_and_the_loop_goes_on(tmp_path, chec
     cfg = _cfg(checkpoint, max_refine_steps=2)
     writer = TrialWriter.create(tmp_path / "t", prompt="line", seed=0, config={}, source="pipeline")
     writer.write_plan({"prompt": "line", "cells": [[2, 2, 0]], "iterations": [], "prior": None})
-    rec = trial_mod.coarse_stage(cfg, writer, Timings(), [[2, 2, 0]])
+    rec = coarse_stage(cfg, writer, Timings(), [[2, 2, 0]])
     asked = []
 
     def decide(it, obs):

@@ -186,9 +186,9 @@ class _DyingLLM:
 
 
 def test_an_llm_that_stops_answering_fails_the_trial_with_its_reason(tmp_path, checkpoint, monkeypatch):
-    from pipeline.runner import trial as trial_mod
+    from pipeline.runner import pipeline_sculptor
 
-    monkeypatch.setattr(trial_mod, "make_backend_for", _DyingLLM.make)
+    monkeypatch.setattr(pipeline_sculptor, "make_backend_for", _DyingLLM.make)
     meta = run_trial(_pipeline_cfg(checkpoint), tmp_path / "t")
     assert meta["status"] == "failed"
     assert "'dying' stopped answering (subgoal request)" in meta["reason"] and "--fallback rule" in meta["reason"]
@@ -199,9 +199,9 @@ def test_an_llm_that_stops_answering_fails_the_trial_with_its_reason(tmp_path, c
 
 
 def test_with_fallback_rule_the_rule_reasoner_answers_and_it_is_recorded(tmp_path, checkpoint, monkeypatch):
-    from pipeline.runner import trial as trial_mod
+    from pipeline.runner import pipeline_sculptor
 
-    monkeypatch.setattr(trial_mod, "make_backend_for", _DyingLLM.make)
+    monkeypatch.setattr(pipeline_sculptor, "make_backend_for", _DyingLLM.make)
     meta = run_trial(_pipeline_cfg(checkpoint, llm_fallback="rule"), tmp_path / "t")
     assert meta["status"] == "done" and meta["config"]["llm_fallback"] == "rule"
     ev = TrialReader(tmp_path / "t").events()

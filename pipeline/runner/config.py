@@ -18,7 +18,9 @@ class TrialConfig:
     preset: str = "ci"  # clay-world preset: ci, default or fine
     world: dict = field(default_factory=dict)  # dotted overrides of the preset, e.g. {"placement_error": 0.002}
     world_backend: str = "sim"  # the clay world by registry name (pipeline.world.WORLDS): sim, or a robot's
-    source: str = "pipeline"  # 'pipeline' (the paper's method) or 'oracle' (explicit 3D goal)
+    # the sculptor by registry name (pipeline.runner.sculptors.SCULPTORS): 'pipeline' (the paper's method) or
+    # 'oracle' (explicit 3D goal)
+    source: str = "pipeline"
     llm: str = "rule"  # LLM backend (pipeline.llm registry): rule, openai, gemini, gguf, replay
     llm_options: dict = field(default_factory=dict)  # options of the backend (base_url, model, ...)
     prior: str = "templates"  # text-to-shape prior: templates or point_e
@@ -87,8 +89,11 @@ class TrialConfig:
             from .goal import load_goal_file
 
             load_goal_file(self.goal_file)  # a file that does not parse: InputError naming it
-        if self.source not in ("pipeline", "oracle"):
-            raise InputError("source must be 'pipeline' or 'oracle'", field="source", value=self.source)
+        from .sculptors import SCULPTORS
+
+        if self.source not in SCULPTORS:
+            raise InputError(f"unknown sculptor. Available: {', '.join(SCULPTORS.names())}", field="source",
+                             value=self.source)
         if int(self.max_refine_steps) < 0:
             raise InputError("max_refine_steps must be 0 or more", field="max_refine_steps", value=self.max_refine_steps)
         if self.grasps not in GRASP_SOURCES:

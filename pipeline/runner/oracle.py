@@ -31,6 +31,7 @@ from pipeline.trial import TrialReader, TrialWriter, layout
 from pipeline.world.base import ACTION_BOUNDS, PRESS_BOUNDS, Grasp, Press, wrap_rz
 
 from .config import TrialConfig
+from .stages import Decision, TrialFailed, coarse_stage, refine_stage
 from .steps import Timings
 
 SEARCH_POINTS = 8192  # at most this many points of the clay and of the goal enter the search's distance
@@ -371,7 +372,6 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
     from pipeline.world.limits import world_limits
 
     from .goal import trial_goal
-    from .trial import Decision, TrialFailed, coarse_stage, refine_stage
 
     cells = oracle_cells(cfg, writer)
     goal = np.asarray(trial_goal(cfg, writer, cells), np.float64)

@@ -1,0 +1,173 @@
+"""The pipeline sculptor (the paper's method), registered as source 'pipeline'.
+
+plan (Algorithm 1, the trial's reasoner) -> goal.ply (for evaluation; the reasoner never sees it) ->
+place the balls -> refine: sub-goal (LLM) -> one action for it (a press for 'flatten' where the world
+can press, else a grasp from the action model or the grasp rule, checked against the change) ->
+observe, until the sub-goal role says done or ``max_refine_steps``.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from pipeline.common.io import read_json
+from pipeline.trial import TrialWriter, layout
+
+from .config import TrialConfig
+from .stages import Decision, TrialFailed, cluster_now, coarse_stage, refine_stage
+from .steps import Timings
+
+
+def _llm_logger(writer: TrialWriter) -> Callable[[dict], None]:
+    def log(record: dict) -> None:
+        record = dict(record)
+        writer.event("llm", **{("role_" if k == "kind" else k): v for k, v in record.items()})
+
+    return log
+
+
+def make_backend_for(cfg: TrialConfig, writer: TrialWriter):
+    """The trial's reasoner, with a reply cache inside the trial so the trial replays without the model."""
+    from pipeline.llm import make_backend
+
+    options = dict(cfg.llm_options)
+    options.setdefault("cache_dir", str(writer.root / "llm_cache"))
+    if cfg.llm == "rule":
+        options.setdefault("prior", cfg.prior)
+        options.setdefault("seed", cfg.seed)
+    return make_backend(cfg.llm, **options)
+
+
+def guarded_backend_for(cfg: TrialConfig, writer: TrialWriter):
+    """The trial's reasoner (make_backend_for) guarded: a backend that stops answering fails the trial
+    (pipeline.llm.guard.BackendUnavailable), or with ``cfg.llm_fallback`` the rule-based reasoner answers."""
+    from pipeline.llm.guard import guarded
+
+    return guarded(make_backend_for(cfg, writer), cfg.llm_fallback, prior=cfg.prior, seed=cfg.seed,
+                   cache_dir=str(writer.root / "llm_cache"))
+
+
+def get_plan(cfg: TrialConfig, writer: TrialWriter, backend, timings: Timings) -> dict:
+    """plan.json of the trial: read when resuming, else made by Algorithm 1 and written."""
+    from pipeline.planner import PlannerConfig, plan
+
+    path = writer.root / layout.PLAN_JSON
+    if path.exists():
+        return read_json(path)
+    with timings.stage("planning"):
+        result = plan(cfg.prompt, backend, PlannerConfig(prior=cfg.prior, seed=cfg.seed, nearest=cfg.nearest),
+                      log=_llm_logger(writer))
+    writer.write_plan(result)
+    if not result["cells"]:
+        raise TrialFailed(f"the planner placed no cells ({result.get('stopped', 'no reason given')})")
+    return result
+
+
+MAX_SUBGOAL_ASKS = 3  # sub-goal requests per iteration while the robot cannot make what is proposed
+
+
+def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step=None) -> None:
+    """Plan, place, then refine by the reasoner's sub-goals and one checked action each (module docstring)."""
+    from pipeline.geometry.distances import chamfer
+    from pipeline.geometry.modify import apply_modification
+    from pipeline.subgoal import generate_subgoal
+    from pipeline.llm.forms import PromptDoesNotFit
+    from pipeline.subgoal.grasp_check import OPEN_WIDTH, PLATE, check_grasp
+    from pipeline.subgoal.grasp_rule import grasp_for
+    from pipeline.subgoal.press_rule import press_for_flatten
+    from pipeline.subgoal.search import expected_effect
+    from pipeline.world.limits import clamp_grasp, world_limits
+
+    from .goal import trial_goal
+
+    backend = guarded_backend_for(cfg, writer)
+    plan = get_plan(cfg, writer, backend, timings)
+    trial_goal(cfg, writer, plan["cells"])  # for evaluation only: the reasoner never sees it
+    rec = coarse_stage(cfg, writer, timings, plan["cells"], on_step)
+    limits = world_limits(rec.world)
+    gripper_cfg = getattr(getattr(rec.world, "config", None), "gripper", None)  # a robot without one: the check's
+    plate = (gripper_cfg.plate_width, gripper_cfg.plate_height) if gripper_cfg is not None else PLATE
+    open_width = gripper_cfg.open_width if gripper_cfg is not None else OPEN_WIDTH
+    predictor = None
+    clay = None
+
+    def grasp_model():
+        nonlocal predictor
+        if predictor is None:  # loaded on the first grasp: a trial of presses alone needs no torch
+            from pipeline.action_model.policy import GraspPredictor
+
+            predictor = GraspPredictor.from_checkpoint(cfg.action_model)
+        return predictor
+
+    def action_for(mod, clusters) -> tuple[object, dict]:
+        """The action for one modification (a press for 'flatten' where the world can press, else a checked
+        grasp from the source ``cfg.grasps`` names), or (None, why) when no grasp can make the change."""
+        goal = apply_modification(clusters, mod)
+        c = int(mod.cluster)
+        if mod.function == "flatten" and rec.world.can_press:
+            return press_for_flatten(clusters, goal, c, clay=clay), {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}
+        # checked against what the change asks of the clay (volume kept: a lengthening narrows it across)
+        effect = expected_effect(clusters[c], mod)
+        tried: list[dict] = []
+        for source in (("model", "rule") if cfg.grasps == "model_or_rule" else (cfg.grasps,)):
+            with timings.stage("action_model" if source == "model" else "grasp_rule"):
+                if source == "rule":
+                    grasp, by = grasp_for(mod, clusters[c], goal[c], limits.get("z_min") or 0.0), "grasp rule"
+                else:
+                    grasp, by = grasp_model().predict_grasp(clusters, goal, c), "action model"
+                grasp = clamp_grasp(grasp, limits)[0]
+            why = check_grasp(grasp, clusters[c], effect, clay=clay, plate=plate, open_width=open_width)
+            if why is None:
+                info = {"chosen_by": f"{by} (checked: pipeline.subgoal.grasp_check)"}
+                return grasp, ({**info, "rejected_grasps": tried} if tried else info)
+            tried.append({"grasp": grasp.to_dict(), "chosen_by": by, "reason": why})
+        return None, {**tried[-1], "rejected_grasps": tried} if len(tried) > 1 else tried[-1]
+
+    last: dict = {}  # the modification acted on at the previous iteration, its sub-goal cluster and distance
+
+    def decide(it: int, obs) -> Decision:
+        nonlocal clay
+        per = obs.perceived
+        clusters = np.asarray(per.clusters)
+        clay = np.asarray(per.clay)
+        unavailable: list[dict] = []
+        rejected: list[dict] = []
+        if last:  # an action that left its cluster no closer to its sub-goal is not asked for again at once
+            now = cluster_now(per, last["cluster"])
+            if float(chamfer(clusters[now], last["goal"])) >= last["before"]:
+                unavailable.append({**last["modification"], "cluster": now})
+                writer.event("modification_ineffective", iteration=it, modification=unavailable[-1],
+                             reason="its action left the cluster no closer to the sub-goal")
+            last.clear()
+        for _ in range(MAX_SUBGOAL_ASKS):
+            with timings.stage("subgoals"):
+                try:
+                    sub = generate_subgoal(cfg.prompt, clusters, backend, clusters_llm=per.clusters_llm,
+                                           unavailable=unavailable, log=_llm_logger(writer))
+                except PromptDoesNotFit as e:  # the backend's context cannot hold the clay in any form
+                    raise TrialFailed(str(e)) from None
+            if not sub.ok:
+                return Decision("failed", reason=sub.reply.get("reason"))
+            if sub.done or not sub.modifications:
+                why = sub.reply.get("answer_reason") or "no modification proposed"
+                return Decision("done", reason=why, details={"rejected": rejected})
+            for mod in sub.modifications:
+                action, info = action_for(mod, clusters)
+                if action is None:
+                    unavailable.append(mod.to_dict())
+                    rejected.append({"modification": mod.to_dict(), **info})
+                    writer.event("action_rejected", iteration=it, modification=mod.to_dict(), **info)
+                    continue
+                c = int(mod.cluster)
+                goal = apply_modification(clusters, mod)[c]
+                details = {"cluster": c, "modification": mod.to_dict(), "subgoal": sub.to_dict(),
+                           "cd_to_subgoal_before": float(chamfer(clusters[c], goal)), "rejected": rejected, **info}
+                last.update(cluster=c, modification=mod.to_dict(), goal=goal,
+                            before=details["cd_to_subgoal_before"])
+                return Decision("act", action, details, goal_cluster=goal)
+        return Decision("done", reason=f"the robot cannot make any of the {len(rejected)} modifications proposed "
+                                       f"in {MAX_SUBGOAL_ASKS} requests", details={"rejected": rejected})
+
+    refine_stage(cfg, writer, rec, decide, on_step)

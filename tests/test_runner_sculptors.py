@@ -1,0 +1,108 @@
+"""The sculptor registry: run_trial hands a trial to the sculptor its source names, an unknown source is
+refused with the registered names, and the sculptors share pipeline.runner.stages without importing
+pipeline.runner.trial (no import circle)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from pipeline.common.errors import InputError
+from pipeline.runner import TrialConfig
+from pipeline.runner.sculptors import SCULPTORS
+from pipeline.runner.stages import TrialFailed
+from pipeline.runner.steps import Timings
+from pipeline.runner.trial import run_trial
+from pipeline.trial import TrialReader
+
+
+def test_the_registry_holds_the_pipeline_and_the_oracle():
+    assert SCULPTORS.names() == ["oracle", "pipeline"]
+    assert "pipeline" in SCULPTORS and "oracle" in SCULPTORS
+
+
+def test_an_unknown_source_is_an_input_error_naming_the_registered_sculptors():
+    with pytest.raises(InputError) as e:
+        TrialConfig(prompt="line", source="human").validate()
+    msg = str(e.value)
+    assert e.value.field == "source" and "'human'" in msg
+    assert "oracle" in msg and "pipeline" in msg
+
+
+def test_run_trial_calls_the_sculptor_registered_for_its_source(tmp_path, monkeypatch):
+    calls = []
+
+    def toy(cfg, writer, timings, on_step=None):
+        calls.append((cfg.source, writer.root, type(timings), on_step))
+        writer.event("toy", note="sculpted by the toy")
+
+    monkeypatch.setitem(SCULPTORS._items, "toy", toy)
+    meta = run_trial(TrialConfig(prompt="line", preset="ci", source="toy"), tmp_path / "t")
+    assert calls == [("toy", tmp_path / "t", Timings, None)]
+    assert meta["status"] == "done" and meta["source"] == "toy"
+    assert any(e["kind"] == "toy" for e in TrialReader(tmp_path / "t").events())
+
+
+def test_a_registered_sculptor_that_cannot_go_on_fails_its_trial_with_the_reason(tmp_path, monkeypatch):
+    def stuck(cfg, writer, timings, on_step=None):
+        raise TrialFailed("the toy has no clay")
+
+    monkeypatch.setitem(SCULPTORS._items, "stuck", stuck)
+    meta = run_trial(TrialConfig(prompt="line", preset="ci", source="stuck"), tmp_path / "t")
+    assert meta["status"] == "failed" and meta["reason"] == "the toy has no clay"
+
+
+@pytest.mark.parametrize("source, module, name", [("pipeline", "pipeline_sculptor", "sculpt_pipeline"),
+                                                  ("oracle", "oracle", "sculpt_oracle")])
+def test_the_built_in_sources_reach_their_sculptor_at_call_time(tmp_path, monkeypatch, source, module, name):
+    import importlib
+
+    called = []
+    monkeypatch.setattr(importlib.import_module(f"pipeline.runner.{module}"), name,
+                        lambda cfg, writer, timings, on_step=None: called.append(cfg.source))
+    meta = run_trial(TrialConfig(prompt="line", preset="ci", source=source, max_refine_steps=0), tmp_path / "t")
+    assert called == [source] and meta["status"] == "done"
+
+
+def test_the_old_names_stay_importable_from_the_trial_module():
+    from pipeline.runner import stages, trial
+
+    for name in ("TrialFailed", "Decision", "coarse_stage", "refine_stage", "make_world"):
+        assert getattr(trial, name) is getattr(stages, name)
+
+
+@pytest.mark.parametrize("module", ["oracle", "stages", "pipeline_sculptor", "sculptors", "config"])
+def test_a_sculptor_module_does_not_import_the_trial_runner(module):
+    """Each module imports in a fresh interpreter without pipeline.runner.trial (nothing imports upward);
+    the registry and the config load no sculptor until one is called."""
+    code = (f"import sys, pipeline.runner.{module}; "
+            "assert 'pipeline.runner.trial' not in sys.modules, 'pipeline.runner.trial was imported'; "
+            f"lazy = {module!r} in ('sculptors', 'config'); "
+            "loaded = [m for m in ('pipeline.runner.oracle', 'pipeline.runner.pipeline_sculptor') if m in sys.modules]; "
+            "assert not (lazy and loaded), loaded")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+
+
+@pytest.mark.parametrize("module", ["oracle", "stages", "pipeline_sculptor", "sculptors", "config", "steps", "goal"])
+def test_no_sculptor_module_imports_the_trial_runner_even_inside_a_function(module):
+    """The subprocess test above sees module-level imports only; the old circle was an import inside
+    sculpt_oracle, so every import statement of the module is read here."""
+    import ast
+    from pathlib import Path
+
+    import pipeline.runner
+
+    path = Path(pipeline.runner.__file__).parent / f"{module}.py"
+    upward = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            target = ("." * node.level) + (node.module or "")
+            names = [a.name for a in node.names]
+            if target in (".trial", "pipeline.runner.trial") or (target in (".", "pipeline.runner") and "trial" in names):
+                upward.append(f"line {node.lineno}: from {target} import {', '.join(names)}")
+        elif isinstance(node, ast.Import) and any(a.name == "pipeline.runner.trial" for a in node.names):
+            upward.append(f"line {node.lineno}: import pipeline.runner.trial")
+    assert not upward, f"{path.name} imports the trial runner: {upward}"
