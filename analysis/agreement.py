@@ -7,10 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.common.errors import InputError
+from pipeline.trial.ratings import QUESTIONS
 
 from . import alpha as alpha_mod
 from . import bootstrap as boot_mod
-from .ratings import QUESTIONS
 
 
 @dataclass

@@ -13,9 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.common.errors import InputError
+from pipeline.trial.ratings import SCALE
 
 LEVELS = ("nominal", "ordinal", "interval", "ratio")
-DOMAIN = (1, 2, 3, 4, 5)
+DOMAIN = SCALE  # the value domain, given explicitly (pipeline.trial.ratings)
 
 
 def check_level(level: str) -> str:

@@ -12,6 +12,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from pipeline.common.errors import InputError
+from pipeline.trial.ratings import QUESTIONS
 
 
 def _levels(text: str | None) -> list[str] | None:
@@ -47,7 +48,7 @@ def _print_json(obj) -> None:
 def cmd_alpha(args) -> int:
     from .agreement import AlphaConfig, alpha_by_question
     from .alpha import DOMAIN
-    from .ratings import QUESTIONS, load_ratings
+    from .ratings import load_ratings
 
     cfg = AlphaConfig(level=args.level, bootstrap=args.bootstrap, method=args.method, seed=args.seed,
                       ci=args.ci).check()
@@ -194,7 +195,7 @@ def register(sub) -> None:
                                     "with a bootstrap interval; JSON on stdout.")
     p.add_argument("ratings", help="ratings CSV: rater_id, item_id, question, rating [, shape, source, ...]")
     p.add_argument("--items", help="items CSV item_id, shape, source (for ratings without those columns)")
-    p.add_argument("--question", choices=["prompt", "quality"], help="one question only (default: each present)")
+    p.add_argument("--question", choices=list(QUESTIONS), help="one question only (default: each present)")
     _alpha_options(p)
     p.set_defaults(func=cmd_alpha)
 

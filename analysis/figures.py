@@ -16,12 +16,11 @@ import numpy as np
 
 from evaluation.metrics import METRICS
 from evaluation.plots import DPI, margins
+from pipeline.trial.ratings import QUESTION_TITLES, QUESTIONS
 
 from .fits import Fit, select
 
 METRIC_NAMES = {m.name: m.label for m in METRICS}  # evaluation.metrics' labels
-QUESTION_TITLES = {"prompt": "H. Prompt: how well does the shape match the prompt?",
-                   "quality": "H. Quality: the quality of the shape"}
 
 
 def _plt():
@@ -44,7 +43,7 @@ def ratings_bars(ratings, path: str | Path, sources: list[str], title: str | Non
     """Grouped bars of the mean rating per shape (x) and source (bars), one panel per question."""
     plt = _plt()
     shapes = list(dict.fromkeys(ratings["shape"].astype(str)))
-    questions = [q for q in ("prompt", "quality") if (ratings["question"] == q).any()]
+    questions = [q for q in QUESTIONS if (ratings["question"] == q).any()]
     fig, axes = plt.subplots(len(questions), 1, figsize=(max(6.0, 1.1 * len(shapes) + 2), 3.6 * len(questions)),
                              squeeze=False)
     width = 0.8 / max(1, len(sources))

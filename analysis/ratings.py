@@ -18,12 +18,7 @@ from pathlib import Path
 
 from pipeline.common.errors import InputError
 
-REQUIRED = ("rater_id", "item_id", "question", "rating")
-OPTIONAL = ("shape", "source", "trial", "position", "shown_at", "answered_at")
-QUESTIONS = ("prompt", "quality")
-SCALE = (1, 2, 3, 4, 5)
-ITEM_COLUMNS = ("item_id", "shape", "source")
-ATTENTION_SOURCE = "attention-check"
+from pipeline.trial.ratings import ATTENTION_SOURCE, ITEM_COLUMNS, QUESTIONS, REQUIRED, SCALE
 
 
 def where(path: str | Path, row: int | str, column: str, problem: str) -> InputError:

@@ -16,13 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from evaluation.metrics import METRICS
+from pipeline.trial.ratings import QUESTION_LABELS, QUESTIONS
+from pipeline.trial.ratings import source_label as _label
 
 ALL = "all shapes"
 SCORE_COLUMNS = ("clip", "llm")  # the paper's Table 2 scores (their labels and digits: evaluation.metrics)
-QUESTION_COLUMNS = (("prompt", "H. Prompt"), ("quality", "H. Quality"))
+QUESTION_COLUMNS = tuple((q, QUESTION_LABELS[q]) for q in QUESTIONS)
 COLUMNS = tuple((m, METRICS.get(m).label) for m in SCORE_COLUMNS) + QUESTION_COLUMNS
 DIGITS = {**{m: METRICS.get(m).digits for m in SCORE_COLUMNS}, "prompt": 2, "quality": 2}
-DEFAULT_LABELS = {"pipeline": "Full Pipeline", "oracle": "Human Oracle"}
 
 
 @dataclass
@@ -88,7 +89,7 @@ def _select(df, shape: str, source: str):
 
 def source_label(cfg: Table2Config, source: str) -> str:
     """The column-group title of ``source``."""
-    return cfg.labels.get(source) or DEFAULT_LABELS.get(source) or source
+    return _label(source, cfg.labels)
 
 
 def _cell(c: dict, key: str, pm: str) -> str:

@@ -10,20 +10,12 @@ from __future__ import annotations
 import streamlit as st
 
 from pipeline.common.errors import InputError
+from pipeline.trial.ratings import QUESTION_TEXT, QUESTIONS, SCALE, SCALE_ENDS
 
 from .context import get_bundle, get_store, image_bytes
 from .settings import load_settings
-from .storage import QUESTIONS
 
 QUERY_KEY = "rater"
-
-# The questions as the paper words them (Human Survey), with the ends of each scale.
-QUESTION_TEXT = {
-    "prompt": "How well does this shape match the prompt '{shape}'?",
-    "quality": "What would you rate the quality of this shape?",
-}
-SCALE_ENDS = {"prompt": ("not at all", "extremely"), "quality": ("poor", "excellent")}
-SCALE = (1, 2, 3, 4, 5)
 
 CSS = """
 <style>

@@ -33,17 +33,15 @@ from sqlalchemy.exc import ArgumentError, IntegrityError, OperationalError
 
 from pipeline.common.errors import InputError
 from pipeline.common.registry import Registry
+from pipeline.trial.ratings import EXPORT_COLUMNS, QUESTIONS, RATING_MAX, RATING_MIN
 
 from .bundle import Item
 from .ordering import item_order
 
-QUESTIONS = ("prompt", "quality")
-RATING_MIN, RATING_MAX = 1, 5
 RATER_ID_RE = re.compile(r"[A-Za-z0-9_-]{4,64}")
 
-# The ratings table of DESIGN.md: the required columns first, then what survey exports add.
-RATING_COLUMNS = ("rater_id", "item_id", "question", "rating", "shape", "source", "trial", "position",
-                  "shown_at", "answered_at", "attention_check", "attention_expected", "rater_attention_passed")
+# The ratings table of DESIGN.md (pipeline.trial.ratings): the required columns, then what exports add.
+RATING_COLUMNS = EXPORT_COLUMNS
 
 metadata = MetaData()
 

@@ -57,7 +57,7 @@ def test_formats(data, tmp_path):
     rows = table2.build(scores, ratings)
     md = table2.to_markdown(rows)
     assert "| **X** | 0.280 ± 0.008 | 2.33 ± 0.47 | 1.50 ± 0.50 | – |" in md
-    assert "Human Oracle: H. Prompt" in md
+    assert "Oracle (simulated): H. Prompt" in md and "Human" not in md  # DESIGN.md: the oracle is simulated
     tex = table2.to_latex(rows)
     assert "\\toprule" in tex and "\\bottomrule" in tex and "\\cmidrule(lr){2-5}\\cmidrule(lr){6-9}" in tex
     assert "0.280 $\\pm$ 0.008" in tex and "\\textbf{all shapes}" in tex
@@ -73,7 +73,7 @@ def test_sources_and_labels_are_configurable(data):
     cfg = table2.Table2Config(sources=("oracle", "pipeline"), labels={"oracle": "Human"})
     md = table2.to_markdown(table2.build(scores, ratings, cfg), cfg)
     header = md.splitlines()[0]
-    assert header.index("Human: CLIP") < header.index("Full Pipeline: CLIP")
+    assert header.index("Human: CLIP") < header.index("Full pipeline: CLIP")
 
 
 def test_latex_escapes_shape_names():
