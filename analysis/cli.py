@@ -159,11 +159,21 @@ def cmd_table2(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from .example import find_trials, with_synthetic_ratings
     from .report import ReportConfig, make_report
 
-    cfg = ReportConfig(out=args.out, ratings=args.ratings, items=args.items, scores=list(args.scores or []),
-                       title=args.title, sources=_sources(args.sources), level=args.level, bootstrap=args.bootstrap,
-                       bootstrap_method=args.method, seed=args.seed, ci=args.ci, notes=list(args.note or []),
+    scores = find_trials(args.scores) if args.scores else []
+    ratings, title, notes = args.ratings, args.title, list(args.note or [])
+    if args.synthetic_raters is not None:
+        if args.ratings or not scores:
+            raise InputError("--synthetic-raters simulates ratings for the --scores trials: give those, "
+                             "and no --ratings", field="--synthetic-raters")
+        seed = args.seed if args.synthetic_seed is None else args.synthetic_seed
+        ratings, title, more = with_synthetic_ratings(scores, args.out, args.synthetic_raters, seed, args.force, title)
+        notes += more
+    cfg = ReportConfig(out=args.out, ratings=ratings, items=args.items, scores=scores,
+                       title=title, sources=_sources(args.sources), level=args.level, bootstrap=args.bootstrap,
+                       bootstrap_method=args.method, seed=args.seed, ci=args.ci, notes=notes,
                        force=args.force, figures=not args.no_figures)
     out = make_report(cfg)
     print(f"report written to {out} (open {out / 'report.html'})", file=sys.stderr)
@@ -234,7 +244,12 @@ def register(sub) -> None:
                                    "tests, figures, config.json); a failure writes nothing.")
     p.add_argument("--ratings", help="ratings CSV (omit for a scores-only report)")
     p.add_argument("--items", help="items CSV item_id, shape, source (for ratings without those columns)")
-    p.add_argument("--scores", nargs="+", help="trial directories or scores.json files (omit for ratings only)")
+    p.add_argument("--scores", nargs="+", help="trial directories, folders of them, or scores.json files "
+                                               "(omit for ratings only)")
+    p.add_argument("--synthetic-raters", type=int, metavar="N",
+                   help="no survey yet: simulate N raters for the --scores trials (the report is labelled "
+                        "SYNTHETIC; their ratings go to <out>-synthetic-ratings.csv)")
+    p.add_argument("--synthetic-seed", type=int, metavar="S", help="seed of the simulated raters (default --seed)")
     p.add_argument("--out", required=True, help="report folder to create, e.g. reports/NAME")
     p.add_argument("--title", default="claysculpt evaluation report", help="report title")
     p.add_argument("--sources", default="pipeline,oracle", help="the two sources compared, a,b (default pipeline,oracle)")

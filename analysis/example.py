@@ -1,5 +1,6 @@
 """Make an example report from scored trial directories plus a ratings CSV.
 
+    sculpt report --scores runs/ --synthetic-raters 25 --out reports/example    (the sculpt way)
     .venv/bin/python -m analysis.example runs/ --ratings ratings.csv --out reports/example
 
 TRIALS are trial directories holding scores.json (from ``sculpt score``), or folders above them
@@ -83,6 +84,22 @@ def synthetic_ratings(scores: list[dict], path: Path, cfg: SyntheticRatings) -> 
     return path
 
 
+def with_synthetic_ratings(trials: list[str], out: str | Path, raters: int, seed: int, force: bool,
+                           title: str) -> tuple[str, str, list[str]]:
+    """Simulate ``raters`` raters for ``trials`` beside the report folder ``out``: returns the ratings
+    CSV written (``<out>-synthetic-ratings.csv``), the title marked SYNTHETIC and the methods' note."""
+    if raters < 2:
+        raise InputError("needs at least 2 raters", field="--synthetic-raters", value=raters)
+    cfg = SyntheticRatings(raters=raters, seed=seed)
+    out = Path(out)
+    if out.exists() and not force:
+        raise InputError("already exists; choose another --out or pass --force", file=str(out))
+    ratings = str(synthetic_ratings(load_many(trials), out.with_name(f"{out.name}-synthetic-ratings.csv"), cfg))
+    note = (f"SYNTHETIC RATINGS: the human ratings are simulated by analysis.example ({cfg}), "
+            f"written to {ratings}; they are not survey results and say nothing about the method.")
+    return ratings, f"{title} [SYNTHETIC RATINGS]", [note]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analysis.example", description=__doc__.split("\n\n")[0])
     ap.add_argument("trials", nargs="+", help="trial directories with scores.json, or folders of them")
@@ -104,17 +121,8 @@ def main(argv: list[str] | None = None) -> int:
         trials = find_trials(args.trials)
         title, notes, ratings = args.title, [], args.ratings
         if args.synthetic_raters:
-            if args.synthetic_raters < 2:
-                raise InputError("needs at least 2 raters", field="--synthetic-raters", value=args.synthetic_raters)
-            cfg = SyntheticRatings(raters=args.synthetic_raters, seed=args.seed)
-            out = Path(args.out)
-            if out.exists() and not args.force:
-                raise InputError("already exists; choose another --out or pass --force", file=str(out))
-            ratings = str(synthetic_ratings(load_many(trials), out.with_name(f"{out.name}-synthetic-ratings.csv"),
-                                            cfg))
-            title = f"{title} [SYNTHETIC RATINGS]"
-            notes.append(f"SYNTHETIC RATINGS: the human ratings are simulated by analysis.example ({cfg}), "
-                         f"written to {ratings}; they are not survey results and say nothing about the method.")
+            ratings, title, notes = with_synthetic_ratings(trials, args.out, args.synthetic_raters, args.seed,
+                                                           args.force, title)
         sources = tuple(s.strip() for s in args.sources.split(","))
         out = make_report(ReportConfig(out=args.out, ratings=ratings, items=args.items, scores=trials, title=title,
                                        sources=sources, bootstrap=args.bootstrap, seed=args.seed, notes=notes,

@@ -94,11 +94,6 @@ def _open_clip():
     return open_clip
 
 
-def list_architectures() -> list[str]:
-    """Every architecture name: open_clip's and this project's model_configs/*.json."""
-    return list(_open_clip().list_models())
-
-
 def check_config(cfg: ClipConfig) -> ClipConfig:
     """Validate names and values; unknown names fail with the valid choices."""
     oc = _open_clip()

@@ -9,7 +9,7 @@ from contextlib import redirect_stdout
 import pytest
 
 from pipeline.llm import make_backend
-from pipeline.llm.scripted import ScriptedBackend
+from scripted_backend import ScriptedBackend
 from pipeline.planner import PlannerConfig, gravity_valid, occupancy_iou, plan, plan_additions, plan_removals
 
 PAPER_SHAPES = ["X", "line", "flower", "column", "pyramid", "airplane", "chair", "pottery"]

@@ -195,14 +195,3 @@ def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCas
                cluster_cd_before=chamfer(case.clusters[case.selected], target), cluster_cd_after=chamfer(res[m], target),
                moved=bool(region_after < region_before))
     return out
-
-
-def summarize_runs(runs: list[dict]) -> dict:
-    """Mean and std of cd/emd/hd over runs and the fraction that moved toward the goal."""
-    out = {}
-    for k in ("cd", "emd", "hd"):
-        v = np.array([r[k] for r in runs], np.float64)
-        out[k], out[f"{k}_std"] = (float(v.mean()), float(v.std())) if len(v) else (float("nan"),) * 2
-    out["moved_toward_goal"] = float(np.mean([r["moved"] for r in runs])) if runs else float("nan")
-    out["clamped"] = int(sum(r["clamped"] for r in runs))
-    return out

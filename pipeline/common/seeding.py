@@ -18,10 +18,3 @@ def make_rng(seed: int, *streams: str | int) -> np.random.Generator:
     tag = "/".join(str(s) for s in streams).encode()
     extra = int.from_bytes(hashlib.sha256(tag).digest()[:8], "little")
     return np.random.default_rng([int(seed), extra])
-
-
-def seed_torch(seed: int) -> None:
-    """Seed torch (CPU and CUDA) deterministically; imported lazily so numpy-only code stays light."""
-    import torch
-
-    torch.manual_seed(int(seed))

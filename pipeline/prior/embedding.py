@@ -36,10 +36,6 @@ def load_model():
         return _MODEL
 
 
-def model_loaded() -> bool:
-    return _MODEL is not None
-
-
 def embed(texts: list[str]) -> np.ndarray:
     """(T, 384) float32 unit vectors of ``texts``."""
     vec = load_model().encode(list(texts), convert_to_numpy=True, normalize_embeddings=True, show_progress_bar=False)

@@ -55,8 +55,3 @@ def ensure_taichi(arch: str = "cpu"):
         elif _state["arch"] != arch:
             raise InputError(f"Taichi already runs on '{_state['arch']}' in this process", field="arch", value=arch)
         return ti
-
-
-def running_arch() -> str | None:
-    """The arch Taichi was started on here, or None before the first ``ensure_taichi``."""
-    return _state["arch"]

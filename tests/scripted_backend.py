@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Callable, Sequence
 
-from .base import BackendError, LLMBackend, LLMRequest
+from pipeline.llm.base import BackendError, LLMBackend, LLMRequest
 
 
 class ScriptedBackend(LLMBackend):
