@@ -10,7 +10,7 @@ from pipeline.common.errors import InputError
 from pipeline.llm import BACKENDS, make_backend
 from pipeline.llm.base import BackendError, LLMRequest
 from pipeline.llm.requests import assistance_request, planner_request, termination_request
-from pipeline.llm.scripted import ScriptedBackend
+from scripted_backend import ScriptedBackend
 
 
 def test_retry_appends_the_validation_error_and_recovers():

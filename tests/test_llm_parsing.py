@@ -10,7 +10,7 @@ import pytest
 from pipeline.llm import schemas
 from pipeline.llm.base import LLMRequest
 from pipeline.llm.extract import extract_json
-from pipeline.llm.scripted import ScriptedBackend
+from scripted_backend import ScriptedBackend
 
 DATA = Path(__file__).parent / "data" / "llm_replies"
 RECORDED = sorted(p for p in DATA.glob("*.json") if "raw" in json.loads(p.read_text()))

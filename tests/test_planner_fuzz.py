@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 from pipeline.llm.base import LLMBackend, LLMReply
-from pipeline.llm.scripted import ScriptedBackend
+from scripted_backend import ScriptedBackend
 from pipeline.planner import PlannerConfig, gravity_valid, plan
 
 KEYS = {"assistance": "need_help", "planner": "add", "removal": "remove", "termination": "done"}

@@ -2,11 +2,15 @@
 
 ``make_backend(name, **options)``: 'rule' (the rule-based reasoner, not an LLM; the offline default),
 'openai' (any OpenAI-compatible server), 'gemini', 'gguf' (llama-cpp-python in-process),
-'replay' (the reply cache only).
+'replay' (the reply cache only). BACKENDS is the one registry: a name maps to a loader of the
+backend's class, so option checks, the pre-flight and construction all read the same entry and a
+backend module is imported only when used. A new backend registers
+``BACKENDS.register("name")(lambda: MyBackend)``.
 """
 
 from __future__ import annotations
 
+import importlib
 import inspect
 
 from pipeline.common.errors import InputError
@@ -14,46 +18,26 @@ from pipeline.common.registry import Registry
 
 from .base import ROLES, BackendError, LLMBackend, LLMReply, LLMRequest, ReplyCache
 
-BACKENDS: Registry[LLMBackend] = Registry("LLM backend")
+BACKENDS: Registry[type] = Registry("LLM backend")  # name -> loader of the backend's class (imported on use)
 
 
-@BACKENDS.register("rule")
-def _rule(**options) -> LLMBackend:
-    from .rule import RuleReasoner
-    return RuleReasoner(**options)
+def _lazy(module: str, cls: str):
+    def load() -> type:
+        return getattr(importlib.import_module(f"{__name__}.{module}"), cls)
+
+    load.__doc__ = f"{__name__}.{module}.{cls}"
+    return load
 
 
-@BACKENDS.register("openai")
-def _openai(**options) -> LLMBackend:
-    from .openai_compat import OpenAICompatBackend
-    return OpenAICompatBackend(**options)
-
-
-@BACKENDS.register("gemini")
-def _gemini(**options) -> LLMBackend:
-    from .gemini import GeminiBackend
-    return GeminiBackend(**options)
-
-
-@BACKENDS.register("gguf")
-def _gguf(**options) -> LLMBackend:
-    from .gguf import GGUFBackend
-    return GGUFBackend(**options)
-
-
-@BACKENDS.register("replay")
-def _replay(**options) -> LLMBackend:
-    from .replay import ReplayBackend
-    return ReplayBackend(**options)
+for _name, _module, _cls in (("rule", "rule", "RuleReasoner"), ("openai", "openai_compat", "OpenAICompatBackend"),
+                             ("gemini", "gemini", "GeminiBackend"), ("gguf", "gguf", "GGUFBackend"),
+                             ("replay", "replay", "ReplayBackend")):
+    BACKENDS.register(_name)(_lazy(_module, _cls))
 
 
 def backend_class(name: str) -> type:
-    """The class behind a registered backend name (for option help and validation)."""
-    from . import gemini, gguf, openai_compat, replay, rule
-    classes = {"rule": rule.RuleReasoner, "openai": openai_compat.OpenAICompatBackend,
-               "gemini": gemini.GeminiBackend, "gguf": gguf.GGUFBackend, "replay": replay.ReplayBackend}
-    BACKENDS.get(name)
-    return classes[name]
+    """The class behind a registered backend name (an InputError listing the names for an unknown one)."""
+    return BACKENDS.get(name)()
 
 
 def _checked_class(name: str, options: dict) -> type:
@@ -68,8 +52,7 @@ def _checked_class(name: str, options: dict) -> type:
 
 def make_backend(name: str, **options) -> LLMBackend:
     """Build backend ``name`` with ``options``; unknown names or options are InputErrors listing valid ones."""
-    _checked_class(name, options)
-    return BACKENDS.create(name, **options)
+    return _checked_class(name, options)(**options)
 
 
 def preflight(name: str, **options) -> None:
