@@ -75,8 +75,8 @@ class _Counting:
 
 
 def run(preset: str | None = DEFAULT_PRESET, runs: int = 5, work: str | None = None) -> BenchResult:
-    from pipeline.llm.forms import CLUSTER_FORMS, PromptDoesNotFit, fit_request
-    from pipeline.llm.requests import subgoal_request
+    from pipeline.roles.forms import CLUSTER_FORMS, PromptDoesNotFit, fit_request
+    from pipeline.roles.requests import subgoal_request
     from pipeline.llm.tokens import estimate_tokens, messages_text_tokens
     from pipeline.subgoal import SubgoalConfig
 

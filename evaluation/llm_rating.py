@@ -1,6 +1,6 @@
 """The LLM rating: survey question (1), 'How well does this shape match the prompt {shape}?', asked of
 an LLM backend about the final clusters in the same point-cloud text form the sub-goal generator
-uses (pipeline.llm.requests.rating_request), answered 1..5.
+uses (pipeline.roles.requests.rating_request), answered 1..5.
 
 The backend's reply is validated here too (an integer 1..5, not a bool or a float); every exchange is
 kept in the result, which goes into scores.json (the trial directory itself is never written).
@@ -80,10 +80,10 @@ def rate_clusters(shape: str, clusters_llm: np.ndarray | None, backend, backend_
         return RatingResult(False, backend_name, None,
                             f"clusters_llm must be {CLUSTERS_SHAPE}, the trial has {arr.shape}", 0)
     try:
-        from pipeline.llm.forms import PromptDoesNotFit, ask_fitted
-        from pipeline.llm.requests import rating_request
+        from pipeline.roles.forms import PromptDoesNotFit, ask_fitted
+        from pipeline.roles.requests import rating_request
     except ImportError as e:
-        return RatingResult(False, backend_name, None, f"pipeline.llm.requests is not available ({e})", 0)
+        return RatingResult(False, backend_name, None, f"pipeline.roles.requests is not available ({e})", 0)
     log_lines: list[Any] = []
 
     def log(*args, **kwargs):

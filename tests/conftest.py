@@ -41,7 +41,7 @@ def script_subgoals(monkeypatch):
     (None: a backend failure); ``install(reply, retries=2)`` returns the list of reasoners made, each
     keeping the sub-goal requests it was sent (``.requests``)."""
     from pipeline.llm.base import BackendError
-    from pipeline.llm.rule import RuleReasoner
+    from pipeline.reasoner.rule import RuleReasoner
     from pipeline.runner import pipeline_sculptor
 
     class ScriptedSubgoals(RuleReasoner):

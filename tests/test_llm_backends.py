@@ -9,7 +9,7 @@ import pytest
 from pipeline.common.errors import InputError
 from pipeline.llm import BACKENDS, make_backend
 from pipeline.llm.base import BackendError, LLMRequest
-from pipeline.llm.requests import assistance_request, planner_request, termination_request
+from pipeline.roles.requests import assistance_request, planner_request, termination_request
 from scripted_backend import ScriptedBackend
 
 

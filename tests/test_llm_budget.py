@@ -22,11 +22,12 @@ from make import prompts, synthetic_clusters  # noqa: E402
 
 from pipeline.llm import make_backend  # noqa: E402
 from pipeline.llm.base import LLMBackend  # noqa: E402
-from pipeline.llm.forms import CLUSTER_FORMS, PromptDoesNotFit, ask_fitted, cluster_form, fit_request  # noqa: E402
-from pipeline.llm.requests import planner_request, subgoal_request  # noqa: E402
-from pipeline.llm.schemas import SUBGOAL, grammar_schema  # noqa: E402
+from pipeline.llm.grammar import grammar_schema  # noqa: E402
 from pipeline.llm.tokens import context_from_error, estimate_tokens  # noqa: E402
 from pipeline.perception.text import clusters_summary_text, text_to_clusters  # noqa: E402
+from pipeline.roles.forms import CLUSTER_FORMS, PromptDoesNotFit, ask_fitted, cluster_form, fit_request  # noqa: E402
+from pipeline.roles.requests import planner_request, subgoal_request  # noqa: E402
+from pipeline.roles.schemas import SUBGOAL  # noqa: E402
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "llm_token_counts" / "reference.json").read_text())
 FORM_NAMES = [f.name for f in CLUSTER_FORMS]
@@ -295,7 +296,7 @@ def test_a_ci_trial_of_x_completes_against_other_contexts(fake, tmp_path, checkp
 
 
 def test_a_trial_recorded_in_a_compact_form_replays_in_that_form(trial_2048):
-    from pipeline.llm.forms import fit_request
+    from pipeline.roles.forms import fit_request
     from pipeline.trial import TrialReader
 
     _, out = trial_2048

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.llm import make_backend
-from pipeline.llm.requests import planner_request, termination_request
+from pipeline.roles.requests import planner_request, termination_request
 
 DATA = Path(__file__).parent / "data" / "llm_replies"
 
@@ -152,7 +152,7 @@ def test_gemini_request_mapping(server, monkeypatch):
     server.queue += [(200, {"candidates": [{"content": {"parts": [{"text": "oops"}]}}]}, 0),
                      (200, json.loads((DATA / "gemini_envelope_rating.json").read_text()), 0)]
     from pipeline.llm.base import LLMRequest
-    from pipeline.llm import schemas
+    from pipeline.roles import schemas
     req = LLMRequest("rating", "rate it", schemas.RATING, {})
     b = make_backend("gemini", base_url=server.url + "/v1beta", model="gemini-1.5-pro", max_retries=1)
     reply = b.ask(req)

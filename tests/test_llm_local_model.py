@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from pipeline.llm import make_backend
-from pipeline.llm.requests import assistance_request, planner_request
 from pipeline.planner import PlannerConfig, gravity_valid, plan
+from pipeline.roles.requests import assistance_request, planner_request
 
 pytestmark = pytest.mark.slow
 
@@ -138,8 +138,8 @@ def test_a_ci_trial_of_x_completes_against_a_2048_token_llama_cpp_server(llama_s
 def test_gguf_backend_fits_the_subgoal_prompt_to_its_n_ctx():
     import numpy as np
 
-    from pipeline.llm.forms import ask_fitted
-    from pipeline.llm.requests import subgoal_request
+    from pipeline.roles.forms import ask_fitted
+    from pipeline.roles.requests import subgoal_request
 
     path = _need(server=False)
     b = make_backend("gguf", model_path=str(path), n_ctx=2048, max_tokens=384, max_retries=1)

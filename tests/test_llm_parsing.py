@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.llm import schemas
 from pipeline.llm.base import LLMRequest
 from pipeline.llm.extract import extract_json
+from pipeline.roles import schemas
 from scripted_backend import ScriptedBackend
 
 DATA = Path(__file__).parent / "data" / "llm_replies"

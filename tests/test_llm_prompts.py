@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.llm import schemas
-from pipeline.llm.requests import REQUEST_BUILDERS
 from pipeline.prompts import PROMPT_DIR, load_prompt, render
+from pipeline.roles import schemas
+from pipeline.roles.requests import REQUEST_BUILDERS
 
 ROLES = ["assistance", "planner", "removal", "termination", "subgoal", "rating"]
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.llm.rule import RuleReasoner
 from pipeline.planner import PlannerConfig, plan
 from pipeline.planner.grid import gravity_valid
 from pipeline.prior import PRIORS, PriorResult, shape_prior
 from pipeline.prior.shapes import TEMPLATES
+from pipeline.reasoner.rule import RuleReasoner
 
 STRAYS = [(1, 4, 0), (4, 4, 0), (4, 4, 1)]  # apart from the thick line's rows y = 1, 2 (no shared face, edge or corner)
 

@@ -171,7 +171,7 @@ class _DyingLLM:
     @staticmethod
     def make(cfg, writer):
         from pipeline.llm.base import BackendError
-        from pipeline.llm.rule import RuleReasoner
+        from pipeline.reasoner.rule import RuleReasoner
 
         class Dying(RuleReasoner):
             is_llm = True

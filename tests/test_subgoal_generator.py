@@ -11,12 +11,12 @@ import pytest
 from pipeline.geometry.distances import chamfer
 from pipeline.geometry.sampling import resample_to
 from pipeline.llm import make_backend
-from pipeline.llm.requests import rating_request, subgoal_request
 from scripted_backend import ScriptedBackend
 from pipeline.perception import cluster_order, kmeans
 from pipeline.perception.synthetic import balls_particles
 from pipeline.prior import shape_prior
 from pipeline.prior.align import align_template
+from pipeline.roles.requests import rating_request, subgoal_request
 from pipeline.subgoal import SubgoalConfig, generate_subgoal
 
 

@@ -1,8 +1,8 @@
 """LLM backends behind one interface: ask for JSON matching a schema, get a validated reply.
 
-``make_backend(name, **options)``: 'rule' (the rule-based reasoner, not an LLM; the offline default),
-'openai' (any OpenAI-compatible server), 'gemini', 'gguf' (llama-cpp-python in-process),
-'replay' (the reply cache only). BACKENDS is the one registry: a name maps to a loader of the
+``make_backend(name, **options)``: 'rule' (the rule-based reasoner, pipeline.reasoner: not an LLM;
+the offline default), 'openai' (any OpenAI-compatible server), 'gemini', 'gguf' (llama-cpp-python
+in-process), 'replay' (the reply cache only). BACKENDS is the one registry: a name maps to a loader of the
 backend's class, so option checks, the pre-flight and construction all read the same entry and a
 backend module is imported only when used. A new backend registers
 ``BACKENDS.register("name")(lambda: MyBackend)``.
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+from typing import Callable
 
 from pipeline.common.errors import InputError
 from pipeline.common.registry import Registry
@@ -21,17 +22,21 @@ from .base import ROLES, BackendError, LLMBackend, LLMReply, LLMRequest, ReplyCa
 BACKENDS: Registry[type] = Registry("LLM backend")  # name -> loader of the backend's class (imported on use)
 
 
-def _lazy(module: str, cls: str):
-    def load() -> type:
-        return getattr(importlib.import_module(f"{__name__}.{module}"), cls)
+def _lazy(module: str, cls: str) -> Callable[[], type]:
+    """A loader of class ``cls`` of the module at full path ``module``, imported on the first call."""
 
-    load.__doc__ = f"{__name__}.{module}.{cls}"
+    def load() -> type:
+        return getattr(importlib.import_module(module), cls)
+
+    load.__doc__ = f"{module}.{cls}"
     return load
 
 
-for _name, _module, _cls in (("rule", "rule", "RuleReasoner"), ("openai", "openai_compat", "OpenAICompatBackend"),
-                             ("gemini", "gemini", "GeminiBackend"), ("gguf", "gguf", "GGUFBackend"),
-                             ("replay", "replay", "ReplayBackend")):
+# The rule-based reasoner lives above the transports (pipeline.reasoner); this path is llm's only reference to it.
+for _name, _module, _cls in (("rule", "pipeline.reasoner.rule", "RuleReasoner"),
+                             ("openai", f"{__name__}.openai_compat", "OpenAICompatBackend"),
+                             ("gemini", f"{__name__}.gemini", "GeminiBackend"), ("gguf", f"{__name__}.gguf", "GGUFBackend"),
+                             ("replay", f"{__name__}.replay", "ReplayBackend")):
     BACKENDS.register(_name)(_lazy(_module, _cls))
 
 

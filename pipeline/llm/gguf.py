@@ -7,7 +7,7 @@ from pathlib import Path
 from pipeline.common.errors import InputError
 
 from .base import BackendError, LLMBackend, LLMRequest
-from .schemas import grammar_schema
+from .grammar import grammar_schema
 from .tokens import ContextBudget
 
 

@@ -7,7 +7,7 @@ import re
 
 from .base import BackendError, ContextExceeded, LLMBackend, LLMRequest
 from ._http import get_json, post_json
-from .schemas import grammar_schema
+from .grammar import grammar_schema
 from .tokens import ContextBudget, context_from_error
 
 OLLAMA_DEFAULT_CONTEXT = 2048  # Ollama's num_ctx where a model sets none (newer releases may give more)

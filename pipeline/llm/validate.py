@@ -11,8 +11,6 @@ from pipeline.world.base import GRID_CELLS
 
 MAX_ERRORS = 5  # errors reported back to the model per attempt
 
-SUBGOAL_FUNCTIONS = ("lengthen", "shorten", "flatten", "thin")
-
 
 def _schema_errors(obj, schema: dict) -> list[str]:
     try:

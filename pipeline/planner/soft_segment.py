@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 from pipeline.common.errors import InputError
 from pipeline.llm.base import LLMBackend, LLMReply
-from pipeline.llm.requests import assistance_request, planner_request, removal_request, termination_request
+from pipeline.roles.requests import assistance_request, planner_request, removal_request, termination_request
 
 from .grid import Cell, gravity_valid, parse_cells, plan_additions, plan_removals
 

@@ -73,7 +73,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.modify import apply_modification
     from pipeline.subgoal import generate_subgoal
-    from pipeline.llm.forms import PromptDoesNotFit
+    from pipeline.roles.forms import PromptDoesNotFit
     from pipeline.subgoal.grasp_check import OPEN_WIDTH, PLATE, check_grasp
     from pipeline.subgoal.grasp_rule import grasp_for
     from pipeline.subgoal.press_rule import press_for_flatten

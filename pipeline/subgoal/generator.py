@@ -18,8 +18,8 @@ from pipeline.common.io import short_json
 from pipeline.common.errors import InputError
 from pipeline.geometry.modify import Modification, apply_modification
 from pipeline.llm.base import LLMBackend
-from pipeline.llm.forms import ask_fitted
-from pipeline.llm.requests import subgoal_request
+from pipeline.roles.forms import ask_fitted
+from pipeline.roles.requests import subgoal_request
 
 
 @dataclass
@@ -36,7 +36,7 @@ class SubgoalResult:
 
     modifications: applied, in order. goal_clusters: (K, P, 3) float32 metres, the sub-goal.
     dropped: [{"modification", "reason"}]. reply: {"ok", "attempts", "reason", "answer_reason"}.
-    prompt: how the clusters were written for the backend's context (pipeline.llm.forms.FittedRequest:
+    prompt: how the clusters were written for the backend's context (pipeline.roles.forms.FittedRequest:
     form, prompt_tokens, token_count, context_tokens, context_source, reply_tokens).
     """
 

@@ -23,8 +23,8 @@ def synthetic_clusters() -> np.ndarray:
 
 
 def prompts() -> dict[str, str]:
-    from pipeline.llm.forms import CLUSTER_FORMS
-    from pipeline.llm.requests import rating_request, subgoal_request
+    from pipeline.roles.forms import CLUSTER_FORMS
+    from pipeline.roles.requests import rating_request, subgoal_request
 
     c = synthetic_clusters()
     out = {f"subgoal/{f.name}": subgoal_request("X", c, form=f).prompt for f in CLUSTER_FORMS}

@@ -13,9 +13,8 @@ from dataclasses import asdict, dataclass
 from typing import Callable
 
 from pipeline.common.errors import InputError
-
-from .base import LLMBackend, LLMReply, LLMRequest, LogFn
-from .tokens import UNKNOWN
+from pipeline.llm.base import LLMBackend, LLMReply, LLMRequest, LogFn
+from pipeline.llm.tokens import UNKNOWN
 
 
 @dataclass(frozen=True)

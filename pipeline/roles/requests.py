@@ -7,10 +7,9 @@ import json
 
 import numpy as np
 
+from pipeline.llm.base import LLMRequest
 from pipeline.prompts import render
-
-from . import schemas
-from .base import LLMRequest
+from pipeline.roles import schemas
 
 
 def _cells_text(cells) -> str:
@@ -80,7 +79,7 @@ def _check_clusters(clusters_llm) -> np.ndarray:
 
 
 def _clusters_text(arr: np.ndarray, units: str, form) -> str:
-    from .forms import cluster_form
+    from pipeline.roles.forms import cluster_form
 
     return cluster_form(form).text(arr.astype(np.float32), units=units)
 
@@ -101,7 +100,7 @@ def subgoal_request(shape: str, clusters_llm, units: str = "mm", unavailable: li
     """Modifications for the next sub-goal. clusters_llm: (10, 50, 3) float, metres, ordered bottom first.
     unavailable: modifications ({"cluster", "function", "direction", "weight"}) already proposed for this
     state that the robot could not make (told to the reasoner so that it proposes others).
-    form: how the clusters are written (pipeline.llm.forms; "paper" is the paper's 50-point form).
+    form: how the clusters are written (pipeline.roles.forms; "paper" is the paper's 50-point form).
 
     Reply {"done": bool, "modifications": [{"cluster", "function", "direction", "weight"}], "reason"}.
     """
@@ -117,7 +116,7 @@ def subgoal_request(shape: str, clusters_llm, units: str = "mm", unavailable: li
 
 def rating_request(shape: str, clusters_llm: np.ndarray, units: str = "mm", form="paper") -> LLMRequest:
     """How well does the clay match ``shape``? clusters_llm: (10, 50, 3) float, metres, ordered bottom first.
-    form: how the clusters are written (pipeline.llm.forms).
+    form: how the clusters are written (pipeline.roles.forms).
 
     Reply {"rating": int 1..5, "reason": str}.
     """

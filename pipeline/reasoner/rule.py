@@ -33,7 +33,7 @@ import json
 
 import numpy as np
 
-from .base import BackendError, LLMBackend, LLMRequest
+from pipeline.llm.base import BackendError, LLMBackend, LLMRequest
 
 KIND = "rule-based reasoner (not an LLM)"
 
