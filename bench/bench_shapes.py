@@ -122,14 +122,16 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | N
 
     from pipeline.cli.run_cmd import default_action_model
     from pipeline.runner.batch import BatchConfig, grid, run_batch
+    from pipeline.runner.config import TrialConfig
 
     preset = preset or DEFAULT_PRESET
     seeds = list(seeds if seeds is not None else [0])
     work = Path(work or f"runs/bench-shapes/{preset}")
     console = Console(stderr=True)
     res = BenchResult("shapes", preset)
-    cfg = BatchConfig(trials=grid(list(shapes), seeds, list(SOURCES)), preset=preset,
-                      workers=max(1, int(workers)), action_model=default_action_model())
+    cfg = BatchConfig(trials=grid(list(shapes), seeds, list(SOURCES)),
+                      trial=TrialConfig(preset=preset, action_model=default_action_model()),
+                      workers=max(1, int(workers)))
     t0 = time.perf_counter()
     batch = run_batch(cfg, work, progress=True, command=["sculpt", "bench", "shapes", "--preset", preset])
     # a run on finished trials only measures them: its batch time is not theirs
@@ -157,5 +159,5 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | N
     for name, value in summarize_rows(rows, seeds).items():
         res.add(name, value)
     res.notes.update({"seeds": seeds, "work": str(work), "improved_threshold_pct": 100 * IMPROVED,
-                      "action_model": cfg.action_model, "rows": rows})
+                      "action_model": cfg.trial.action_model, "rows": rows})
     return res

@@ -42,9 +42,10 @@ def _one_trial(preset: str, out: Path) -> tuple[float, dict]:
 
 def _batch_seconds(executor: str, workers: int, out: Path) -> float:
     from pipeline.runner.batch import BatchConfig, grid, run_batch
+    from pipeline.runner.config import TrialConfig
 
-    cfg = BatchConfig(trials=grid([PROMPT], [0, 1, 2, 3], ["oracle"]), preset="ci", executor=executor,
-                      workers=workers, max_refine_steps=2)
+    cfg = BatchConfig(trials=grid([PROMPT], [0, 1, 2, 3], ["oracle"]),
+                      trial=TrialConfig(preset="ci", max_refine_steps=2), executor=executor, workers=workers)
     t0 = time.perf_counter()
     rows = run_batch(cfg, out, progress=False, command=["bench", "trial"])
     wall = time.perf_counter() - t0

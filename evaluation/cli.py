@@ -48,23 +48,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def build_config(args: argparse.Namespace):
     """The ScoreConfig of a `sculpt score` command line (defaults < --config < flags < --set)."""
-    from pipeline.common.config import from_dict, load_json_config, merge, parse_override
+    from pipeline.common.config import layered
 
     from .scores import ScoreConfig
 
-    cfg = load_json_config(ScoreConfig, args.config) if args.config else from_dict(ScoreConfig, {})
     flags = {"clip.model": args.clip_model, "clip.pretrained": args.clip_pretrained,
              "clip.checkpoint": args.clip_checkpoint, "clip.download": args.clip_download,
              "clip.device": args.device, "clip.batch_size": args.batch_size, "clip.threads": args.threads, "camera": args.camera,
-             "image_px": args.image_px, "llm.backend": args.llm}
-    overrides = {k: v for k, v in flags.items() if v is not None}
-    if args.no_pointclip:
-        overrides["pointclip_enabled"] = False
-    if args.no_geometry:
-        overrides["geometry.enabled"] = False
-    cfg = merge(cfg, overrides)
-    sets = dict(parse_override(s) for s in args.set)
-    return merge(cfg, sets, source="--set")
+             "image_px": args.image_px, "llm.backend": args.llm,
+             "pointclip_enabled": False if args.no_pointclip else None,
+             "geometry.enabled": False if args.no_geometry else None}
+    return layered(ScoreConfig, config_file=args.config, flags=flags, sets=args.set)
 
 
 def _score(args: argparse.Namespace) -> int:

@@ -55,9 +55,9 @@ def test_trial_files(tmp_path):
 def test_batch_validation():
     assert EXECUTORS.names() == ["local", "ray"]
     with pytest.raises(InputError, match="Available: local, ray"):
-        BatchConfig(trials=[TrialSpec("X")], executor="slurm", max_refine_steps=0).validate()
+        BatchConfig(trials=[TrialSpec("X")], executor="slurm", trial=TrialConfig(max_refine_steps=0)).validate()
     with pytest.raises(InputError, match="same trial folder"):
-        BatchConfig(trials=[TrialSpec("X"), TrialSpec("x")], max_refine_steps=0).validate()
+        BatchConfig(trials=[TrialSpec("X"), TrialSpec("x")], trial=TrialConfig(max_refine_steps=0)).validate()
     with pytest.raises(InputError, match="action-model"):
         BatchConfig(trials=[TrialSpec("X")]).validate()  # pipeline refinement without a checkpoint
     assert BatchConfig(trials=[TrialSpec("X", 0, "oracle")]).validate()  # the oracle needs none
@@ -109,7 +109,7 @@ def test_batch_records_failures_skips_done_and_resumes_unfinished(tmp_path):
     assert [e["kind"] for e in resumed].count("trial_resumed") == 1
     assert [e["completed_steps"] for e in resumed if e["kind"] == "trial_resumed"] == [2]
     batch = read_json(out / "trials.json")
-    assert batch["config"]["max_refine_steps"] == 0 and batch["config"]["workers"] == 2
+    assert batch["config"]["trial"]["max_refine_steps"] == 0 and batch["config"]["workers"] == 2
     assert [t["seed"] for t in batch["config"]["trials"]] == [1, 0]
     assert read_json(out / "line-oracle-s1" / "trial.json")["config"]["source"] == "oracle"
 
@@ -130,10 +130,10 @@ def test_batch_records_failures_skips_done_and_resumes_unfinished(tmp_path):
 @pytest.mark.slow
 def test_two_oracle_trials_on_local_processes_and_on_ray(tmp_path):
     pytest.importorskip("ray", reason="the 'ray' extra is not installed")
-    cfg = BatchConfig(trials=grid(["line"], [0, 1], ["oracle"]), executor="ray", workers=2, max_refine_steps=0)
+    cfg = BatchConfig(trials=grid(["line"], [0, 1], ["oracle"]), executor="ray", workers=2, trial=TrialConfig(max_refine_steps=0))
     rows = run_batch(cfg, tmp_path / "ray", progress=False)
     assert [(r["trial"], r["status"]) for r in rows] == [("line-oracle-s0", "done"), ("line-oracle-s1", "done")]
-    local = run_batch(BatchConfig(trials=grid(["line"], [1], ["oracle"]), max_refine_steps=0), tmp_path / "local",
+    local = run_batch(BatchConfig(trials=grid(["line"], [1], ["oracle"]), trial=TrialConfig(max_refine_steps=0)), tmp_path / "local",
                       progress=False)
     assert local[0]["status"] == "done"
     a = TrialReader(tmp_path / "ray" / "line-oracle-s1").final_cloud()[0]
@@ -146,7 +146,7 @@ def test_batch_workers_trial_count_is_checked():
 
     with pytest.raises(InputError, match="trials_per_worker"):
         BatchConfig(trials=grid(["X"], [0], ["oracle"]), trials_per_worker=0).validate()
-    cfg = BatchConfig(trials=grid(["X"], [0], ["oracle"]), world={"placement_error": 0.001})
+    cfg = BatchConfig(trials=grid(["X"], [0], ["oracle"]), trial=TrialConfig(world={"placement_error": 0.001}))
     assert cfg.trial_config(cfg.trials[0]).world == {"placement_error": 0.001}
 
 

@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from pipeline.common.seeding import make_rng
-from pipeline.world.base import Grasp
+from pipeline.world.base import DEFAULT_PRESET, Grasp
 from pipeline.world.limits import clamp_grasp, world_limits
 
 from .grasp_data import GOAL_SHAPES, build_shape, make_world, match_cluster, perceive_clusters, template_occupancy
@@ -55,7 +55,7 @@ def mse_per_dim(pred: np.ndarray, target: np.ndarray) -> list[float]:
 class GoalConfig:
     """The synthetic-goal experiment."""
 
-    preset: str = "default"  # clay world preset
+    preset: str = DEFAULT_PRESET  # clay world preset
     shapes: tuple[str, ...] = GOAL_SHAPES  # unseen shapes (prior template names)
     inits: int = 2  # initialisations per shape (world seeds)
     runs: int = 10  # runs per model: the shape x init cases, cycled

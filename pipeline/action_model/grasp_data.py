@@ -35,7 +35,7 @@ from pipeline.common.config import from_dict, to_dict
 from pipeline.common.errors import InputError
 from pipeline.common.io import read_json, write_json
 from pipeline.common.seeding import make_rng
-from pipeline.world.base import ACTION_BOUNDS, GRID_CELLS, Grasp, normalize_actions, wrap_rz
+from pipeline.world.base import ACTION_BOUNDS, DEFAULT_PRESET, GRID_CELLS, Grasp, normalize_actions, wrap_rz
 from pipeline.world.limits import world_limits
 
 # The unseen shapes of the synthetic-goal experiment (paper: circle, triangle, column, star, cube),
@@ -48,7 +48,7 @@ SPLITS = ("train", "val", "test")
 class CollectConfig:
     """How the grasp dataset is collected (saved as collect.json next to the shards)."""
 
-    preset: str = "default"  # clay world preset (ci, default, fine)
+    preset: str = DEFAULT_PRESET  # clay world preset (ci, default, fine)
     world: str = "sim"  # the clay world by registry name (pipeline.world.WORLDS)
     n: int = 1000  # tuples wanted (episodes = ceil(n / grasps_per_shape))
     grasps_per_shape: int = 4  # grasps executed in turn on each built shape, one tuple each

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from pipeline.common.errors import InputError
+from pipeline.runner.batch import BatchConfig
 from pipeline.runner.config import GRASP_SOURCES, TrialConfig
 
 from .options import add_world_options
@@ -30,25 +31,41 @@ def default_action_model() -> str | None:
     return DEFAULT_ACTION_MODEL if Path(DEFAULT_ACTION_MODEL).is_file() else None
 
 
-def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool) -> None:
-    p.add_argument("--prompt", help="the text goal, e.g. 'X' or 'a tall line'")
-    p.add_argument("--out", help="trial directory to write (must not already hold a trial)")
-    p.add_argument("--resume", metavar="DIR", help="continue the trial in DIR with its own config")
-    add_world_options(p, default_preset="ci")
+def _add_config_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="a TrialConfig as JSON (or a trial.json: its 'config'); "
+                                                    "precedence: defaults < --config < flags < --set")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any TrialConfig field, e.g. max_failed_subgoals=3 or oracle_min_gain=0.001 "
+                        "(value parsed as JSON); repeatable; wins over the flags")
+
+
+def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool, oracle: bool, single: bool) -> None:
+    """The flags of a trial's config. Each defaults to None (not given): the value comes from --config or
+    TrialConfig, whose default the help names (each default is written once, in TrialConfig)."""
+    d = TrialConfig()
+    if single:
+        p.add_argument("--prompt", help="the text goal, e.g. 'X' or 'a tall line'")
+        p.add_argument("--out", help="trial directory to write (must not already hold a trial)")
+        p.add_argument("--resume", metavar="DIR", help="continue the trial in DIR with its own config")
+        add_world_options(p, default_preset=None, default_seed=None)
+    else:
+        p.add_argument("--preset", help=f"world preset of every trial: ci, default or fine (default {d.preset})")
     p.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
                    help="world preset override, e.g. placement_error=0.002 or material.yield_stress=2000; repeatable")
-    p.add_argument("--world-backend", default=TrialConfig.world_backend, metavar="NAME",
-                   help="the clay world by registry name (default 'sim', the simulator; a robot registers its own)")
-    p.add_argument("--prior", default="templates", help="text-to-shape prior: templates or point_e")
-    p.add_argument("--nearest", action="store_true",
+    p.add_argument("--world-backend", metavar="NAME",
+                   help=f"the clay world by registry name (default '{d.world_backend}', the simulator; a robot "
+                        "registers its own)")
+    p.add_argument("--prior", help=f"text-to-shape prior: templates or point_e (default {d.prior})")
+    p.add_argument("--nearest", action="store_const", const=True, default=None,
                    help="sculpt the template library's nearest shape where the prompt matches none well enough "
                         "(without it such a prompt is refused, naming the nearest)")
-    p.add_argument("--goal", metavar="FILE", help="a goal cloud (.ply, .npy, or .npz with 'points'; metres, table at "
-                                                 "z = 0) for goal.ply instead of the smooth goal of the prompt")
-    p.add_argument("--max-refine-steps", type=int, default=TrialConfig.max_refine_steps,
-                   help=f"refinement actions (grasps, presses) at most (default {TrialConfig.max_refine_steps})")
+    if single:
+        p.add_argument("--goal", metavar="FILE", help="a goal cloud (.ply, .npy, or .npz with 'points'; metres, "
+                                                     "table at z = 0) for goal.ply instead of the smooth goal")
+    p.add_argument("--max-refine-steps", type=int,
+                   help=f"refinement actions (grasps, presses) at most (default {d.max_refine_steps})")
     if pipeline:
-        p.add_argument("--llm", default="rule", help="reasoner: rule (offline default), openai, gemini, gguf, replay")
+        p.add_argument("--llm", help=f"reasoner: rule (offline default), openai, gemini, gguf, replay (default {d.llm})")
         p.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE",
                        help="backend option, e.g. base_url=http://127.0.0.1:8080/v1 or model=...; repeatable")
         p.add_argument("--fallback", choices=("rule",), default=None,
@@ -57,22 +74,55 @@ def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool) -> None:
         p.add_argument("--action-model", metavar="CKPT",
                        help="grasp model checkpoint from `sculpt train actions` (default: $CLAYSCULPT_ACTION_MODEL, "
                             "else the packaged ci-preset model pipeline/action_model/checkpoints/cluster-dm-frozen-ci.pt)")
-        p.add_argument("--grasps", choices=GRASP_SOURCES, default=TrialConfig.grasps,
+        p.add_argument("--grasps", choices=GRASP_SOURCES,
                        help="refinement grasps from the action 'model', the geometric 'rule' "
                             "(pipeline.subgoal.grasp_rule, the baseline a model is measured against), or "
-                            "'model_or_rule' (default): the model's, the rule's where the grasp check rejects it")
+                            f"'model_or_rule': the model's, the rule's where the grasp check rejects it (default "
+                            f"{d.grasps})")
+    if oracle:
+        p.add_argument("--candidates", type=int,
+                       help=f"oracle: candidate grasps tried per refinement step (default {d.oracle_candidates})")
+        p.add_argument("--presses", type=int,
+                       help=f"oracle: candidate presses tried per refinement step (default {d.oracle_presses})")
+    _add_config_options(p)
+
+
+def trial_config_from_args(args: argparse.Namespace, **fixed) -> TrialConfig:
+    """The TrialConfig of a command line: defaults < --config < flags < --set. ``fixed`` fields (the source
+    of `sculpt run` / `sculpt oracle`) are the command's: a --config or --set that says otherwise is an error."""
+    from dataclasses import replace
+
+    from pipeline.common.config import layered, merge, parse_override
+
+    g = lambda name: getattr(args, name, None)  # noqa: E731 - a flag this command lacks is a flag not given
+    flags = {"prompt": g("prompt"), "seed": g("seed"), "preset": g("preset"), "world_backend": g("world_backend"),
+             "prior": g("prior"), "nearest": g("nearest"), "goal_file": g("goal"),
+             "max_refine_steps": g("max_refine_steps"), "llm": g("llm"), "llm_fallback": g("fallback"),
+             "action_model": g("action_model"), "grasps": g("grasps"), "oracle_candidates": g("candidates"),
+             "oracle_presses": g("presses")}
+    cfg = layered(TrialConfig, config_file=args.config, flags=flags, section="config")
+    # the repeatable KEY=VALUE options add keys to the file's dicts
+    cfg = replace(cfg, world={**cfg.world, **dict(parse_override(o) for o in g("world") or [])},
+                  llm_options={**cfg.llm_options, **dict(parse_override(o) for o in g("llm_option") or [])})
+    cfg = merge(cfg, dict(parse_override(s) for s in args.set), source="--set")
+    default = TrialConfig()
+    for name, value in fixed.items():
+        given = getattr(cfg, name)
+        if given != getattr(default, name) and given != value:
+            raise InputError(f"this command makes {name} {value!r} trials; the config says {given!r}",
+                             field=name, value=given)
+    cfg = replace(cfg, **fixed)
+    if cfg.source == "pipeline" and cfg.action_model is None and cfg.max_refine_steps > 0:
+        cfg = replace(cfg, action_model=default_action_model())
+    return cfg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="one text-to-3D trial in the clay world (plan, place, refine)")
-    _add_trial_options(p, pipeline=True)
+    _add_trial_options(p, pipeline=True, oracle=False, single=True)
     p.set_defaults(func=_run, source="pipeline")
     o = sub.add_parser("oracle", help="one trial of the oracle sculptor (explicit 3D goal, grasp search)")
-    _add_trial_options(o, pipeline=False)
-    o.add_argument("--candidates", type=int, default=TrialConfig.oracle_candidates,
-                   help=f"candidate grasps tried per refinement step (default {TrialConfig.oracle_candidates})")
-    o.add_argument("--presses", type=int, default=TrialConfig.oracle_presses,
-                   help=f"candidate presses tried per refinement step (default {TrialConfig.oracle_presses})")
+    _add_trial_options(o, pipeline=False, oracle=True, single=True)
     o.set_defaults(func=_run, source="oracle")
     t = sub.add_parser("trials", help="many trials: prompts x seeds x sources, on local processes or Ray")
     t.add_argument("--prompt", action="append", default=[], help="a prompt of the grid; repeatable")
@@ -82,35 +132,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--file", metavar="F", help="trials from a .json or .csv with rows prompt, seed, source "
                                                "(instead of the grid)")
     t.add_argument("--out", required=True, help="batch folder: one trial folder per trial, summary.csv, trials.json")
-    t.add_argument("--preset", default="ci", help="world preset of every trial: ci, default or fine")
-    t.add_argument("--world", action="append", default=[], metavar="KEY=VALUE",
-                   help="world preset override of every trial (as for `sculpt run`); repeatable")
-    t.add_argument("--world-backend", default=TrialConfig.world_backend, metavar="NAME",
-                   help="the clay world of every trial by registry name (default 'sim')")
     t.add_argument("--executor", default="local", help="trial executor: local (processes, default) or ray")
     t.add_argument("--workers", type=int, default=None,
                    help="trials at once (local: default 1; ray: default every CPU Ray has)")
-    t.add_argument("--trials-per-worker", type=int, default=4,
-                   help="trials a worker process runs before it is replaced (default 4; 1: a fresh process each)")
+    t.add_argument("--trials-per-worker", type=int, default=BatchConfig.trials_per_worker,
+                   help=f"trials a worker process runs before it is replaced (default {BatchConfig.trials_per_worker}; "
+                        "1: a fresh process each)")
     t.add_argument("--address", help="ray: address of a running Ray cluster (default: start a local Ray)")
-    t.add_argument("--prior", default="templates", help="text-to-shape prior: templates or point_e")
-    t.add_argument("--nearest", action="store_true",
-                   help="sculpt the nearest template where a prompt matches none well enough (else refused)")
-    t.add_argument("--max-refine-steps", type=int, default=TrialConfig.max_refine_steps,
-                   help=f"refinement actions (grasps, presses) at most (default {TrialConfig.max_refine_steps})")
-    t.add_argument("--llm", default="rule", help="pipeline trials: reasoner (rule, openai, gemini, gguf, replay)")
-    t.add_argument("--llm-option", action="append", default=[], metavar="KEY=VALUE", help="backend option; repeatable")
-    t.add_argument("--fallback", choices=("rule",), default=None,
-                   help="pipeline trials: the rule-based reasoner answers where the LLM stops answering (recorded)")
-    t.add_argument("--action-model", metavar="CKPT", help="pipeline trials: grasp model checkpoint "
-                                                          "(default as for `sculpt run`)")
-    t.add_argument("--grasps", choices=GRASP_SOURCES, default=TrialConfig.grasps,
-                   help="pipeline trials: grasps from the action 'model', the geometric 'rule', or "
-                        "'model_or_rule' (default: the rule's where the grasp check rejects the model's)")
-    t.add_argument("--candidates", type=int, default=TrialConfig.oracle_candidates,
-                   help=f"oracle trials: candidate grasps per refinement step (default {TrialConfig.oracle_candidates})")
-    t.add_argument("--presses", type=int, default=TrialConfig.oracle_presses,
-                   help=f"oracle trials: candidate presses per refinement step (default {TrialConfig.oracle_presses})")
+    _add_trial_options(t, pipeline=True, oracle=True, single=False)  # the template every trial is made from
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=_trials)
     i = sub.add_parser("import", help="recorded captures of a real sculptor or robot into a trial directory")
@@ -124,21 +153,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.set_defaults(func=_import)
 
 
-def _config_from_args(args: argparse.Namespace):
-    from pipeline.common.config import parse_override
-
-    if not args.prompt:
+def _config_from_args(args: argparse.Namespace) -> TrialConfig:
+    cfg = trial_config_from_args(args, source=args.source)
+    if not cfg.prompt:
         raise InputError("--prompt is required (or --resume DIR)")
-    kw = dict(prompt=args.prompt, seed=args.seed, preset=args.preset, source=args.source, prior=args.prior,
-              max_refine_steps=args.max_refine_steps, world=dict(parse_override(o) for o in args.world),
-              world_backend=args.world_backend, goal_file=args.goal, nearest=args.nearest)
-    if args.source == "pipeline":
-        model = args.action_model or (default_action_model() if args.max_refine_steps > 0 else None)
-        kw.update(llm=args.llm, llm_options=dict(parse_override(t) for t in args.llm_option), action_model=model,
-                  grasps=args.grasps, llm_fallback=args.fallback)
-    else:
-        kw.update(oracle_candidates=args.candidates, oracle_presses=args.presses)
-    return TrialConfig(**kw)
+    return cfg
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -170,8 +189,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _trials(args: argparse.Namespace) -> int:
-    from pipeline.common.config import parse_override
-    from pipeline.runner.batch import BatchConfig, grid, parse_seeds, print_summary, read_trial_file, run_batch
+    from pipeline.runner.batch import grid, parse_seeds, print_summary, read_trial_file, run_batch
 
     if args.file and args.prompt:
         raise InputError("give either --file or --prompt, not both")
@@ -181,24 +199,19 @@ def _trials(args: argparse.Namespace) -> int:
         sources = [s.strip() for s in args.sources.split(",") if s.strip()]
         specs = grid(args.prompt, parse_seeds(args.seeds), sources)
     workers = args.workers if args.workers is not None else (0 if args.executor == "ray" else 1)
-    cfg = BatchConfig(trials=specs, preset=args.preset, world=dict(parse_override(o) for o in args.world),
-                      world_backend=args.world_backend, oracle_presses=args.presses, grasps=args.grasps,
-                      executor=args.executor, workers=workers, trials_per_worker=args.trials_per_worker,
-                      address=args.address, llm=args.llm, llm_options=dict(parse_override(o) for o in args.llm_option),
-                      prior=args.prior, nearest=args.nearest, llm_fallback=args.fallback,
-                      max_refine_steps=args.max_refine_steps,
-                      action_model=args.action_model or (default_action_model() if args.max_refine_steps > 0 else None),
-                      oracle_candidates=args.candidates)
-    if any(t.source == "pipeline" for t in cfg.trials):  # before any world runs
+    cfg = BatchConfig(trials=specs, trial=trial_config_from_args(args), executor=args.executor, workers=workers,
+                      trials_per_worker=args.trials_per_worker, address=args.address)
+    t = cfg.trial
+    if any(s.source == "pipeline" for s in cfg.trials):  # before any world runs
         from pipeline.llm import preflight
 
-        preflight(cfg.llm, **cfg.llm_options)
+        preflight(t.llm, **t.llm_options)
     from pipeline.prior import check_prompt
     from pipeline.runner.trial import needs_template
 
     for spec in cfg.trials:  # a prompt the library has no shape for stops the batch before any world runs
         if needs_template(cfg.trial_config(spec)):
-            check_prompt(spec.prompt, cfg.prior, cfg.nearest)
+            check_prompt(spec.prompt, t.prior, t.nearest)
     rows = run_batch(cfg, args.out, progress=not args.no_progress, command=sys.argv)
     print_summary(rows)
     return 0 if all(r["status"] == "done" for r in rows) else 1

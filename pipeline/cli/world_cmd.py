@@ -10,6 +10,7 @@ import time
 
 from pipeline.cli.options import add_world_options
 from pipeline.common.errors import InputError
+from pipeline.world.base import DEFAULT_PRESET
 
 # The demo: a plus of five balls with one stacked on its centre, then two grasps and a press.
 DEMO_CELLS = [(2, 2, 0), (1, 2, 0), (3, 2, 0), (2, 1, 0), (2, 3, 0), (2, 2, 1)]
@@ -39,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     co = wsub.add_parser("coupling", help="the drag test (pipeline.world.coupling): how much of a dragged ball's "
                                           "motion another ball follows at each gap, and the link that makes "
                                           "two bodies one piece; JSON")
-    co.add_argument("--preset", default="default",
+    co.add_argument("--preset", default=DEFAULT_PRESET,
                     help="world preset: ci, default or fine (pipeline/world/presets/*.json)")
     co.set_defaults(func=_coupling)
 

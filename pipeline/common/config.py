@@ -1,6 +1,6 @@
 """Configs are dataclasses; files and command lines become dataclasses here, with locked keys.
 
-Precedence is defaults < file < command line: ``merge(from_dict(Cls, file_data), overrides)``.
+One precedence for every command: defaults < --config FILE < flags < --set KEY=VALUE (``layered``).
 An unknown key is an error that lists the valid ones, so a typo fails loudly.
 """
 
@@ -94,8 +94,9 @@ def merge(cfg: C, overrides: dict | None, *, source: str = "command line") -> C:
     return from_dict(type(cfg), data, source=source)
 
 
-def load_json_config(cls: type[C], path: str | Path) -> C:
-    """Load a dataclass config from a JSON file (locked keys)."""
+def load_json_config(cls: type[C], path: str | Path, *, section: str | None = None) -> C:
+    """Load a dataclass config from a JSON file (locked keys). With ``section``, a file whose top level
+    holds that key as an object (e.g. a trial.json's "config") is read from there."""
     path = Path(path)
     try:
         data = json.loads(path.read_text())
@@ -103,7 +104,18 @@ def load_json_config(cls: type[C], path: str | Path) -> C:
         raise InputError("config file not found", file=str(path)) from None
     except json.JSONDecodeError as e:
         raise InputError(f"not valid JSON: {e.msg} (line {e.lineno})", file=str(path)) from None
+    if section and isinstance(data, dict) and isinstance(data.get(section), dict):
+        return from_dict(cls, data[section], source=f"{path}:{section}")
     return from_dict(cls, data, source=str(path))
+
+
+def layered(cls: type[C], *, config_file: str | Path | None = None, flags: dict | None = None,
+            sets: list[str] | tuple[str, ...] = (), section: str | None = None) -> C:
+    """The config of a command line: ``cls``'s defaults < ``config_file`` < ``flags`` (dotted keys; a
+    None value is a flag not given) < ``sets`` ('key=value' strings, values parsed as JSON)."""
+    cfg = load_json_config(cls, config_file, section=section) if config_file else from_dict(cls, {})
+    cfg = merge(cfg, {k: v for k, v in (flags or {}).items() if v is not None})
+    return merge(cfg, dict(parse_override(s) for s in sets), source="--set")
 
 
 def parse_override(text: str) -> tuple[str, Any]:

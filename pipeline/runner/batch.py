@@ -15,7 +15,7 @@ import csv
 import math
 import re
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
 
@@ -51,45 +51,43 @@ class TrialSpec:
         return f"{slug(self.prompt)}-{self.source}-s{self.seed}"
 
 
+# a source's trials read only its own fields of the template: the others keep TrialConfig's defaults, so
+# a trial's config is the same whatever the other source of its batch was given
+PIPELINE_ONLY = ("llm", "llm_options", "llm_fallback", "action_model", "grasps")
+ORACLE_ONLY = ("oracle_candidates", "oracle_presses", "oracle_min_gain")
+
+
 @dataclass
 class BatchConfig:
-    """A batch of trials and what they share (written to <out>/trials.json)."""
+    """A batch of trials and what they share (written to <out>/trials.json).
+
+    ``trial`` is the template every trial's TrialConfig is made from (its prompt, seed and source come
+    from each TrialSpec); the other fields say how the batch runs."""
 
     trials: list = field(default_factory=list)  # TrialSpec (or dicts with prompt, seed, source)
-    preset: str = "ci"  # clay-world preset of every trial
-    world: dict = field(default_factory=dict)  # dotted overrides of the preset, every trial
-    world_backend: str = TrialConfig.world_backend  # the clay world by registry name, every trial
+    trial: TrialConfig = field(default_factory=TrialConfig)  # what every trial shares
     executor: str = "local"  # trial executor: local (process pool) or ray
     workers: int = 1  # local: processes at once; ray: 0 means as many as Ray has CPUs
     # trials a worker process runs before it is replaced: later trials reuse its imports and its Taichi
     # runtime and kernels (seconds per trial); the bound caps what a process accumulates over trials
     trials_per_worker: int = 4
     address: str | None = None  # ray: the cluster's address; None starts a local Ray
-    llm: str = "rule"  # pipeline trials: LLM backend
-    llm_options: dict = field(default_factory=dict)  # pipeline trials: backend options
-    prior: str = "templates"  # text-to-shape prior
-    nearest: bool = False  # every trial: the prior's nearest template where a prompt matches none well enough
-    llm_fallback: str | None = None  # pipeline trials: 'rule' answers where the LLM stops answering
-    action_model: str | None = None  # pipeline trials: grasp model checkpoint
-    grasps: str = TrialConfig.grasps  # pipeline trials: grasps from the 'model', the 'rule', or 'model_or_rule'
-    max_refine_steps: int = TrialConfig.max_refine_steps  # refinement actions at most, every trial
-    oracle_candidates: int = TrialConfig.oracle_candidates  # oracle trials: candidate grasps per refinement step
-    oracle_presses: int = TrialConfig.oracle_presses  # oracle trials: candidate presses per refinement step
 
     def __post_init__(self):
         self.trials = [t if isinstance(t, TrialSpec) else TrialSpec(**t) for t in self.trials]
+        if isinstance(self.trial, dict):
+            from pipeline.common.config import from_dict
+
+            self.trial = from_dict(TrialConfig, self.trial, source="batch trial template")
 
     def trial_config(self, spec: TrialSpec) -> TrialConfig:
-        """The TrialConfig of one trial of the batch."""
-        kw = dict(prompt=spec.prompt, seed=int(spec.seed), preset=self.preset, world=dict(self.world),
-                  world_backend=self.world_backend, source=spec.source, prior=self.prior, nearest=bool(self.nearest),
-                  max_refine_steps=int(self.max_refine_steps))
-        if spec.source == "pipeline":
-            kw.update(llm=self.llm, llm_options=dict(self.llm_options), action_model=self.action_model,
-                      grasps=self.grasps, llm_fallback=self.llm_fallback)
-        else:
-            kw.update(oracle_candidates=int(self.oracle_candidates), oracle_presses=int(self.oracle_presses))
-        return TrialConfig(**kw)
+        """The TrialConfig of one trial of the batch: the template with the spec's prompt, seed and
+        source, and the other source's fields at their defaults."""
+        default = TrialConfig()
+        other = ORACLE_ONLY if spec.source == "pipeline" else PIPELINE_ONLY
+        own = {"world": dict(self.trial.world), "llm_options": dict(self.trial.llm_options)}  # not shared
+        own.update({name: getattr(default, name) for name in other})
+        return replace(self.trial, prompt=spec.prompt, seed=int(spec.seed), source=spec.source, **own)
 
     def validate(self) -> "BatchConfig":
         """Check every trial's config and the executor before anything runs."""

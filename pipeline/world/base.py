@@ -21,6 +21,8 @@ from pipeline.common.errors import InputError
 
 GRID_CELLS = 5  # cells per axis of the placement grid
 CELL_SIZE = 0.015  # metres, edge of one placement cell
+# the world's preset where none is named (a trial's own default is TrialConfig.preset, the fast 'ci')
+DEFAULT_PRESET = "default"
 BALL_DIAMETER = 0.015  # metres, one clay ball per cell
 
 # Bounds of the grasp a = (x, y, z, rz, d). Models see each dimension mapped to [-1, 1] by these.
@@ -243,7 +245,7 @@ WORLDS: Registry = Registry("clay world")
 
 
 @WORLDS.register("sim")
-def _make_sim(preset: str = "default", seed: int = 0, overrides: dict | None = None, config=None) -> ClayWorld:
+def _make_sim(preset: str = DEFAULT_PRESET, seed: int = 0, overrides: dict | None = None, config=None) -> ClayWorld:
     """The MLS-MPM simulator (imports Taichi on first use): preset ``preset`` with dotted ``overrides``,
     or a ready WorldConfig ``config``."""
     from .config import load_preset
@@ -252,7 +254,7 @@ def _make_sim(preset: str = "default", seed: int = 0, overrides: dict | None = N
     return SimWorld(config if config is not None else load_preset(preset, dict(overrides or {})), seed=seed)
 
 
-def make_world(name: str = "sim", *, preset: str = "default", seed: int = 0, overrides: dict | None = None,
+def make_world(name: str = "sim", *, preset: str = DEFAULT_PRESET, seed: int = 0, overrides: dict | None = None,
                **options) -> ClayWorld:
     """Create a clay world by registry name ('sim', or one a robot backend registered with
     ``@WORLDS.register(name)``): every part that needs a world (trials, dataset collection, the world
