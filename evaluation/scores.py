@@ -1,7 +1,8 @@
 """Score trial directories and write each trial's scores.json (the schema analysis reads).
 
-``score_trial(root, scorer)`` computes every score of one trial; ``TrialScorer`` holds the models so
-many trials share one load; ``score_trials`` is the resumable loop behind ``sculpt score``. A score
+``TrialScorer`` holds the settings and the models (loaded once, shared by many trials) and runs every
+score of the registry (evaluation.registry: CLIP, PointCLIP-v2, the LLM rating, geometry, each in its
+own module); ``score_trials`` is the resumable loop behind ``sculpt score``. A score
 that cannot be computed here (no CLIP weights, no LLM module, no goal) is recorded with its reason and
 the others are still written. The trial directory is only ever given its scores.json, atomically.
 """
@@ -25,14 +26,20 @@ from pipeline.common.io import dumps, write_json
 from pipeline.trial import TrialReader
 from pipeline.trial import layout
 
+# each score module registers its score; the order here is the order they run and appear in scores.json
+from . import score_clip  # noqa: F401, I001
+from . import score_pointclip  # noqa: F401
+from . import score_llm  # noqa: F401
+from . import score_geometry  # noqa: F401
 from . import templates as T
-from .clay import ClayConfig, ClayState, check_clay_config, final_clay, from_npz, step_clay
+from .clay import ClayConfig, check_clay_config, final_clay, step_clay
 from .clip_models import ClipConfig, WeightsStatus, check_config, load_clip, resolve_weights
 from .fits import trial_fits
-from .geometry_scores import GeometryConfig, find_goal, geometry_scores
-from .llm_rating import LLMRatingConfig, RatingResult, make_rating_backend, rate_clusters
+from .geometry_scores import GeometryConfig
+from .llm_rating import LLMRatingConfig, make_rating_backend
 from .metrics import METRICS
 from .pointclip import PointClipConfig, check_projection, view_weights
+from .registry import SCORES, Frame, TrialView
 
 SCHEMA_VERSION = 1
 # Settings that change how fast, not what: left out of the digest that decides whether to re-score.
@@ -106,29 +113,18 @@ def pick_image(images: dict[tuple[str, int], Path], camera: str, px: int) -> Pat
     return images[(camera, larger[0] if larger else sizes[-1])]
 
 
-class _Frame:
-    """One scored state of a trial: a step index or 'final', its image, and its clay (loaded once)."""
-
-    def __init__(self, step: int | str, image: Path | None, load_clay: Callable[[], ClayState | None]):
-        self.step, self.image, self._load, self._clay, self._loaded = step, image, load_clay, None, False
-
-    def clay(self) -> ClayState | None:
-        if not self._loaded:
-            self._clay, self._loaded = self._load(), True
-        return self._clay
-
-
-def _frames(reader: TrialReader, cfg: ScoreConfig) -> list[_Frame]:
+def trial_view(reader: TrialReader, cfg: ScoreConfig) -> TrialView:
+    """The frames of a trial (each step, then 'final' where it has one) with their images and clay."""
     frames = []
     steps = reader.steps()
     for st in steps:
-        frames.append(_Frame(st.index, pick_image(st.images, cfg.camera, cfg.image_px),
-                             lambda st=st: step_clay(st.path, reader.root, cfg.clay)))
+        frames.append(Frame(st.index, pick_image(st.images, cfg.camera, cfg.image_px),
+                            lambda st=st: step_clay(st.path, reader.root, cfg.clay)))
     if reader.has_final() or reader.final_images():
         last = steps[-1].path if steps else None
-        frames.append(_Frame("final", pick_image(reader.final_images(), cfg.camera, cfg.image_px),
-                             lambda: final_clay(reader.root, last, cfg.clay)))
-    return frames
+        frames.append(Frame("final", pick_image(reader.final_images(), cfg.camera, cfg.image_px),
+                            lambda: final_clay(reader.root, last, cfg.clay)))
+    return TrialView(reader, frames)
 
 
 class TrialScorer:
@@ -180,146 +176,34 @@ class TrialScorer:
                 self._llm = make_rating_backend(self.cfg.llm)
         return self._llm
 
-    # --- blocks ---------------------------------------------------------------------------------
-    def _clip_header(self, templates: Sequence[str]) -> dict:
-        c = self.cfg.clip
-        w = self.weights
-        return {"available": False, "reason": None, "model": c.model,
-                "pretrained": c.pretrained, "checkpoint": c.checkpoint,
-                "random_weights": bool(w.random), "weights_file": w.path, "camera": self.cfg.camera,
-                "templates": list(templates), "steps": []}
-
-    def clip_block(self, frames: list[_Frame], shape: str) -> dict:
-        cfg = self.cfg
-        block = self._clip_header(cfg.clip_templates)
-        block["image_px"] = cfg.image_px
-        if not self.weights.available:
-            block["reason"] = self.weights.reason
-            return block
-        with_image = [f for f in frames if f.image is not None]
-        if not with_image:
-            block["reason"] = f"the trial has no view_{cfg.camera}_*.png images"
-            return block
-        scorer = self.clip_scorer()
-        texts = [T.fill(t, shape) for t in cfg.clip_templates]
-        sims = scorer.score([f.image for f in with_image], texts)
-        block["available"] = True
-        block["steps"] = [{"step": f.step, "image": f.image.name,
-                           "scores": {t: float(s) for t, s in zip(cfg.clip_templates, row)}}
-                          for f, row in zip(with_image, sims)]
-        missing = [f.step for f in frames if f.image is None]
-        if missing:
-            block["missing_images"] = missing
-        return block
-
-    def pointclip_block(self, frames: list[_Frame], shape: str) -> dict:
-        cfg = self.cfg
-        block = self._clip_header(cfg.pointclip_templates)
-        proj = cfg.pointclip.projection
-        block.update(camera=None, views=int(proj.views), view_weights=view_weights(cfg.pointclip).tolist(),
-                     projection=to_dict(proj))
-        if not cfg.pointclip_enabled:
-            block["reason"] = "PointCLIP-v2 scores disabled (--no-pointclip)"
-            return block
-        if not self.weights.available:
-            block["reason"] = self.weights.reason
-            return block
-        with_cloud = [f for f in frames if f.clay() is not None]
-        if not with_cloud:
-            block["reason"] = f"the trial has no clay points (clay source '{cfg.clay.source}')"
-            return block
-        scorer = self.pointclip_scorer()
-        texts = [T.fill(t, shape) for t in cfg.pointclip_templates]
-        entries = []
-        n = int(cfg.pointclip_batch_clouds)
-        for i in range(0, len(with_cloud), n):
-            chunk = with_cloud[i:i + n]
-            sims = scorer.score([f.clay().points for f in chunk], texts)
-            entries += [{"step": f.step, "cloud": f.clay().origin, "points": int(len(f.clay().points)),
-                         "scores": {t: float(s) for t, s in zip(cfg.pointclip_templates, row)}}
-                        for f, row in zip(chunk, sims)]
-        block["available"] = True
-        block["steps"] = entries
-        missing = [f.step for f in frames if f.clay() is None]
-        if missing:
-            block["missing_clouds"] = missing
-        return block
-
-    def llm_block(self, reader: TrialReader, final: _Frame | None) -> dict:
-        backend, reason = self.llm_backend()
-        name = self.cfg.llm.backend
-        if backend is None:
-            return RatingResult(False, name, None, reason, 0).to_json()
-        clusters, origin = None, None
-        state = final.clay() if final is not None else None
-        if state is not None and state.clusters_llm is not None:
-            clusters, origin = state.clusters_llm, state.origin
-        else:  # the last step's clusters
-            for st in reversed(reader.steps()):
-                npz = from_npz(st.path / layout.CLUSTERS_NPZ, reader.root)
-                if npz is not None and npz.clusters_llm is not None:
-                    clusters, origin = npz.clusters_llm, npz.origin
-                    break
-        out = rate_clusters(reader.shape, clusters, backend, name).to_json()
-        out["clusters_from"] = origin
-        return out
-
-    def geometry_block(self, reader: TrialReader, final: _Frame | None) -> tuple[dict | None, str | None]:
-        if not self.cfg.geometry.enabled:
-            return None, "geometry scores disabled"
-        goal_name, goal, reason = find_goal(reader.root, reader.meta, reader.shape, reader.source,
-                                             self.cfg.geometry.prior)
-        if goal is None:
-            return None, reason
-        state = final.clay() if final is not None else None
-        if state is None:
-            return None, "the trial has no final clay (final/cloud.ply)"
-        try:
-            values = geometry_scores(state.points, goal, self.cfg.geometry)
-        except ImportError as e:
-            return None, f"pipeline.geometry.distances is not available ({e})"
-        return {"goal": goal_name, "final_from": state.origin, **values}, None
-
     # --- one trial ------------------------------------------------------------------------------
     def score(self, root: str | Path) -> dict:
-        """Every score of the trial at ``root`` as the scores.json dict (nothing is written)."""
+        """Every registered score of the trial at ``root`` as the scores.json dict (nothing is written)."""
         t0 = time.perf_counter()
         reader = TrialReader(root)
-        frames = _frames(reader, self.cfg)
-        shape = reader.shape
-        timings = {}
-        t = time.perf_counter()
-        clip = self.clip_block(frames, shape)
-        timings["clip_s"] = time.perf_counter() - t
-        t = time.perf_counter()
-        pointclip = self.pointclip_block(frames, shape)
-        timings["pointclip_s"] = time.perf_counter() - t
-        t = time.perf_counter()
-        final = next((f for f in frames if f.step == "final"), None)
-        llm = self.llm_block(reader, final)
-        timings["llm_s"] = time.perf_counter() - t
-        geometry, geometry_reason = self.geometry_block(reader, final)
+        view = trial_view(reader, self.cfg)
+        timings, blocks, summary, extra = {}, {}, {}, {}
+        for score in SCORES:
+            t = time.perf_counter()
+            out = score.compute(self, view)
+            if score.timing:
+                timings[score.timing] = time.perf_counter() - t
+            blocks[score.key] = out.block
+            summary.update(out.summary)
+            extra.update(out.extra)
         result = {
             "schema": SCHEMA_VERSION,
             "trial": reader.root.resolve().name,
             "prompt": reader.prompt,
-            "shape": shape,
+            "shape": view.shape,
             "source": reader.source,
             "seed": reader.seed,
             "trial_status": reader.status,
-            "summary": _summary({
-                "clip": _final_score(clip, self.cfg.clip_default),
-                "pointclip": _final_score(pointclip, self.cfg.pointclip_default),
-                "llm": llm.get("rating"),
-                **{k: (geometry or {}).get(k) for k in ("cd", "emd", "hd", "iou")},
-            }),
+            "summary": _summary(summary),
             "metrics": METRICS.records(),
-            "clip": clip,
-            "pointclip": pointclip,
+            **blocks,
             "fits": [],
-            "llm_rating": llm,
-            "geometry": geometry,
-            "geometry_reason": geometry_reason,
+            **extra,
             "config": to_dict(self.cfg),
             "config_digest": config_digest(self.cfg),
             "scored_state": trial_state(reader),
@@ -338,15 +222,6 @@ def _summary(values: dict) -> dict:
     if unknown:  # a score computed here must have a metric record
         raise ValueError(f"summary values without a metric record: {sorted(unknown)}")
     return {name: values.get(name) for name in METRICS.names()}
-
-
-def _final_score(block: dict, template: str) -> float | None:
-    """The default template's score of the final state (the last step when there is no final/)."""
-    steps = block.get("steps") or []
-    if not block.get("available") or not steps:
-        return None
-    final = [s for s in steps if s["step"] == "final"] or [steps[-1]]
-    return final[0]["scores"].get(template)
 
 
 def trial_state(reader: TrialReader) -> dict:

@@ -74,3 +74,33 @@ def test_a_malformed_record_names_the_file(tmp_path):
         Metric("x", "X", "", 2, "up")
     with pytest.raises(ValueError, match="twice"):
         METRICS.register(METRICS.get("clip"))
+
+
+def test_a_new_score_is_one_registration(tmp_path, monkeypatch):
+    from evaluation.registry import SCORES, Score, ScoreOutput
+
+    monkeypatch.setitem(METRICS._items, "steps_n", Metric("steps_n", "Steps", "count", 0, "lower", 0.0, None,
+                                                          integer=True))
+
+    def count_steps(scorer, view):
+        return ScoreOutput({"n": len(view.frames)}, {"steps_n": len(view.reader.steps())})
+
+    monkeypatch.setitem(SCORES._items, "steps", Score("steps", "steps", ("steps_n",), (), count_steps))
+    root = make_synthetic_trial(tmp_path / "t", steps=3, points=200)
+    cfg = ScoreConfig(clip=ClipConfig(cache_dir=str(tmp_path / "none")), pointclip_enabled=False,
+                      llm=LLMRatingConfig("none"))
+    scores = TrialScorer(cfg, warn=lambda m: None).score(root)
+    assert scores["steps"] == {"n": 4} and scores["summary"]["steps_n"] == 3  # 3 steps and final/
+    assert scores["metrics"]["steps_n"]["label"] == "Steps"
+    f = tmp_path / "scores.json"
+    f.write_text(json.dumps(scores))
+    assert scores_table.summary_rows(scores_table.load_many([f]))["steps_n"].tolist() == [3.0]
+
+
+def test_every_registered_score_fills_only_recorded_metrics_and_says_what_it_needs():
+    from evaluation.registry import NEEDS, SCORES
+
+    assert SCORES.names() == ("clip", "pointclip", "llm", "geometry")
+    filled = [m for s in SCORES for m in s.metrics]
+    assert sorted(filled) == sorted(METRICS.names()) and len(set(filled)) == len(filled)
+    assert all(s.needs and set(s.needs) <= set(NEEDS) for s in SCORES)
