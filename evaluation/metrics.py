@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 from pipeline.common.errors import InputError
+from pipeline.common.registry import Catalog
 
 DIRECTIONS = ("higher", "lower")
 
@@ -51,42 +52,18 @@ class Metric:
             raise InputError(f"not a metric record: {e}", file=file, field="metrics", value=d) from None
 
 
-class MetricRegistry:
+class MetricRegistry(Catalog[Metric]):
     """Metric records by name, in registration order."""
 
-    def __init__(self):
-        self._items: dict[str, Metric] = {}
-
-    def register(self, metric: Metric) -> Metric:
-        if metric.name in self._items:
-            raise ValueError(f"metric '{metric.name}' is registered twice")
-        self._items[metric.name] = metric
-        return metric
-
-    def get(self, name: str) -> Metric:
-        try:
-            return self._items[name]
-        except KeyError:
-            raise InputError(f"unknown metric '{name}'. Available: {', '.join(self._items)}") from None
-
-    def names(self) -> tuple[str, ...]:
-        return tuple(self._items)
-
     def trajectory_names(self) -> tuple[str, ...]:
-        return tuple(n for n, m in self._items.items() if m.trajectory)
+        return tuple(m.name for m in self if m.trajectory)
 
     def records(self) -> dict[str, dict]:
         """{name: record dict} for scores.json's ``metrics``."""
-        return {n: m.to_dict() for n, m in self._items.items()}
-
-    def __contains__(self, name: str) -> bool:
-        return name in self._items
-
-    def __iter__(self):
-        return iter(self._items.values())
+        return {m.name: m.to_dict() for m in self}
 
 
-METRICS = MetricRegistry()
+METRICS = MetricRegistry("metric")
 register_metric = METRICS.register
 
 register_metric(Metric("clip", "CLIP", "cosine", 3, "higher", -1.0, 1.0, trajectory=True,

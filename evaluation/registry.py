@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
-from pipeline.common.errors import InputError
+from pipeline.common.registry import Catalog
 
 if TYPE_CHECKING:
     from pipeline.trial import TrialReader
@@ -75,33 +75,15 @@ class Score:
             raise ValueError(f"score {self.name!r}: unknown needs {bad}; valid: {NEEDS}")
 
 
-class ScoreRegistry:
+class ScoreRegistry(Catalog[Score]):
     """Scores by name, in registration order (the order they run and their blocks appear)."""
 
-    def __init__(self):
-        self._items: dict[str, Score] = {}
-
     def register(self, score: Score) -> Score:
-        if score.name in self._items:
-            raise ValueError(f"score '{score.name}' is registered twice")
         from .metrics import METRICS
 
         for m in score.metrics:
             METRICS.get(m)  # a score fills only metrics that have a record
-        self._items[score.name] = score
-        return score
-
-    def get(self, name: str) -> Score:
-        try:
-            return self._items[name]
-        except KeyError:
-            raise InputError(f"unknown score '{name}'. Available: {', '.join(self._items)}") from None
-
-    def names(self) -> tuple[str, ...]:
-        return tuple(self._items)
-
-    def __iter__(self):
-        return iter(list(self._items.values()))
+        return super().register(score)
 
 
-SCORES = ScoreRegistry()
+SCORES = ScoreRegistry("score")

@@ -1,4 +1,5 @@
-"""A small name -> factory registry, one per family of interchangeable parts."""
+"""A small name -> factory registry, one per family of interchangeable parts, and a catalogue of named
+records (metrics, scores) kept in registration order."""
 
 from __future__ import annotations
 
@@ -46,3 +47,39 @@ class Registry(Generic[T]):
 
     def __contains__(self, name: str) -> bool:
         return name in self._items
+
+
+R = TypeVar("R")
+
+
+class Catalog(Generic[R]):
+    """Named records (each has a ``name``), kept in registration order: the order of table columns or
+    of the steps that run them. Unknown names fail with the list of valid ones; a name twice is an error.
+    (Registry holds factories to call; a Catalog holds the records themselves: metrics, scores.)
+    """
+
+    def __init__(self, family: str):
+        self.family = family
+        self._items: dict[str, R] = {}
+
+    def register(self, item: R) -> R:
+        name = getattr(item, "name")
+        if name in self._items:
+            raise ValueError(f"{self.family} '{name}' is registered twice")
+        self._items[name] = item
+        return item
+
+    def get(self, name: str) -> R:
+        try:
+            return self._items[name]
+        except KeyError:
+            raise InputError(f"unknown {self.family} '{name}'. Available: {', '.join(self._items)}") from None
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(self._items)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._items
+
+    def __iter__(self):
+        return iter(list(self._items.values()))
