@@ -53,8 +53,8 @@ def test_trial_files(tmp_path):
 
 
 def test_batch_validation():
-    assert EXECUTORS.names() == ["local", "ray"]
-    with pytest.raises(InputError, match="Available: local, ray"):
+    assert EXECUTORS.names() == ["inline", "local", "ray"]
+    with pytest.raises(InputError, match="Available: inline, local, ray"):
         BatchConfig(trials=[TrialSpec("X")], executor="slurm", trial=TrialConfig(max_refine_steps=0)).validate()
     with pytest.raises(InputError, match="same trial folder"):
         BatchConfig(trials=[TrialSpec("X"), TrialSpec("x")], trial=TrialConfig(max_refine_steps=0)).validate()
@@ -151,7 +151,7 @@ def test_batch_workers_trial_count_is_checked():
 
 
 def test_worker_chunks_keep_every_worker_busy_and_every_job_once():
-    from pipeline.runner.batch import worker_chunks
+    from pipeline.common.executors import worker_chunks
 
     jobs = list(range(10))
     for workers, per in [(1, 4), (2, 4), (2, 1), (3, 100), (16, 4)]:
@@ -204,7 +204,7 @@ def _orphan(pid_file: str, out: str) -> None:  # a batch process whose worker ou
     import multiprocessing
     import os
 
-    from pipeline.runner.batch import exit_with_parent
+    from pipeline.common.executors import exit_with_parent
 
     def worker(parent_pid, out):
         import time

@@ -33,6 +33,7 @@ import numpy as np
 
 from pipeline.common.config import from_dict, to_dict
 from pipeline.common.errors import InputError
+from pipeline.common.executors import EXECUTORS, TaskFailed
 from pipeline.common.io import read_json, write_json
 from pipeline.common.seeding import make_rng
 from pipeline.world.base import ACTION_BOUNDS, DEFAULT_PRESET, GRID_CELLS, Grasp, normalize_actions, wrap_rz
@@ -379,16 +380,21 @@ def _json_norm(v):
     return list(v) if isinstance(v, (tuple, list)) else v
 
 
-def collect(cfg: CollectConfig, out: str | Path, *, executor: str = "local", workers: int = 2,
-            progress: bool = True, command: list[str] | None = None, part: tuple[int, int] = (0, 1),
+def collect(cfg: CollectConfig, out: str | Path, *, executor: str = "inline", workers: int = 2,
+            per_worker: int = 16, progress: bool = True, command: list[str] | None = None,
+            part: tuple[int, int] = (0, 1),
             episode_fn: Callable[[CollectConfig, int], dict] = collect_episode) -> dict:
     """Collect ``cfg.n`` tuples into ``out`` (resumable: episodes with a shard are skipped).
 
-    executor: 'local' (in-process) or 'ray' (one task per episode, ``workers`` at a time).
+    executor (pipeline.common.executors): 'inline' (this process, one episode after another), 'local'
+    (``workers`` processes, ``per_worker`` episodes per fresh process) or 'ray' (one task per episode,
+    ``workers`` at a time on a local Ray); each episode is seeded by its index, so the shards are the
+    same whatever the executor ('local' and 'ray' need a picklable top-level ``episode_fn``).
     part (i, n): this process takes only episodes e with e % n == i, so n processes can share one
     folder without Ray. Returns a summary: episodes done/skipped, tuples, refused grasps.
     """
     cfg.validate()
+    run = EXECUTORS.get(executor)
     i_part, n_part = part
     if not (n_part >= 1 and 0 <= i_part < n_part):
         raise InputError("part must be I/N with 0 <= I < N", field="part", value=f"{i_part}/{n_part}")
@@ -412,39 +418,15 @@ def collect(cfg: CollectConfig, out: str | Path, *, executor: str = "local", wor
     with Progress(TextColumn("collect"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   disable=not progress, transient=False) as bar:
         task = bar.add_task("episodes", total=len(mine), completed=skipped)
-        if executor == "local":
-            for e in todo:
-                record(e, episode_fn(cfg, e))
-                bar.advance(task)
-        elif executor == "ray":
-            for e, arrays in _ray_map(episode_fn, cfg, todo, workers):
-                record(e, arrays)
-                bar.advance(task)
-        else:
-            raise InputError(f"unknown executor '{executor}'. Available: local, ray", field="executor")
+        for e, arrays in run(functools.partial(episode_fn, cfg), todo, workers=workers, per_worker=per_worker):
+            if isinstance(arrays, TaskFailed):  # the shards written so far stand: the same command resumes
+                raise RuntimeError(f"episode {e} was not collected ({arrays.reason}); run the same command "
+                                   "again to resume")
+            record(e, arrays)
+            bar.advance(task)
     tuples = sum(len(np.load(p)["episode"]) for p in sorted((out / "shards").glob("ep_*.npz")))
     summary["tuples"] = tuples
     return summary
-
-
-def _ray_map(fn, cfg: CollectConfig, episodes: list[int], workers: int) -> Iterator[tuple[int, dict]]:
-    """Run fn(cfg, e) as Ray tasks, at most ``workers`` in flight, yielding results as they finish."""
-    try:
-        import ray
-    except ImportError:
-        raise InputError("--executor ray needs Ray: pip install 'claysculpt[ray]' (ray==2.60.0)") from None
-    if not ray.is_initialized():
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(fn)
-    pending: dict = {}
-    queue = list(episodes)
-    while queue or pending:
-        while queue and len(pending) < workers:
-            e = queue.pop(0)
-            pending[remote.remote(cfg, e)] = e
-        ready, _ = ray.wait(list(pending), num_returns=1)
-        e = pending.pop(ready[0])
-        yield e, ray.get(ready[0])
 
 
 # --- the dataset -----------------------------------------------------------------------------------

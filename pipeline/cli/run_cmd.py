@@ -132,7 +132,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--file", metavar="F", help="trials from a .json or .csv with rows prompt, seed, source "
                                                "(instead of the grid)")
     t.add_argument("--out", required=True, help="batch folder: one trial folder per trial, summary.csv, trials.json")
-    t.add_argument("--executor", default="local", help="trial executor: local (processes, default) or ray")
+    t.add_argument("--executor", default="local", help="trial executor: inline (this process), local (processes, default) or ray")
     t.add_argument("--workers", type=int, default=None,
                    help="trials at once (local: default 1; ray: default every CPU Ray has)")
     t.add_argument("--trials-per-worker", type=int, default=BatchConfig.trials_per_worker,

@@ -36,8 +36,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_world_options(c)
     c.add_argument("--n", type=int, default=1000, help="tuples wanted (default 1000)")
     c.add_argument("--out", required=True, help="dataset folder (shards/, collect.json)")
-    c.add_argument("--executor", choices=("local", "ray"), default="local", help="in-process or Ray tasks")
-    c.add_argument("--workers", type=int, default=2, help="Ray tasks in flight (default 2)")
+    c.add_argument("--executor", choices=("inline", "local", "ray"), default="inline",
+                   help="inline: in this process, one episode after another (default); local: --workers "
+                        "processes; ray: Ray tasks, --workers at a time on a local Ray")
+    c.add_argument("--workers", type=int, default=2, help="local: processes; ray: tasks at once (default 2)")
     c.add_argument("--part", default="0/1", metavar="I/N",
                    help="take only episodes e with e %% N == I, so N processes can fill one folder (default 0/1)")
     c.add_argument("--grasps-per-shape", type=int, default=None, help="grasps per built shape (default 4)")

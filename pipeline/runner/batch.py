@@ -1,27 +1,31 @@
-"""Many trials at once (`sculpt trials`): prompts x seeds x sources, on local processes or on Ray.
+"""Many trials at once (`sculpt trials`): prompts x seeds x sources, in this process, on local
+processes or on Ray.
 
-Each trial goes to ``<out>/<slug(prompt)>-<source>-s<seed>/`` and runs in its own process, through
-``run_trial``. A trial that fails is recorded (status and reason) and the others go on; running the
-same batch again skips the trials already done and resumes the unfinished ones. The batch writes
-``<out>/trials.json`` (its full config) before anything runs and ``<out>/summary.csv`` at the end.
+Each trial goes to ``<out>/<slug(prompt)>-<source>-s<seed>/`` and runs through ``run_trial`` (in a
+worker process, except on the 'inline' executor). A trial that fails is recorded (status and reason)
+and the others go on; running the same batch again skips the trials already done and resumes the
+unfinished ones. The batch writes ``<out>/trials.json`` (its full config) before anything runs and
+``<out>/summary.csv`` at the end.
 
-Executors are a registry (STYLE.md): 'local' (a process pool, ``workers`` processes, one trial per
-process) and 'ray' (one Ray task per trial, a local Ray unless ``address`` names a cluster).
+The trials run on an executor of ``pipeline.common.executors`` (its registry, ``EXECUTORS``): 'inline'
+(this process, one trial after another), 'local' (``workers`` processes, ``trials_per_worker`` trials
+per fresh process) or 'ray' (one Ray task per trial, a local Ray unless ``address`` names a cluster).
+A trial whose worker died is recorded failed ('worker died: ...', 'ray task failed: ...') unless its
+folder says it was done.
 """
 
 from __future__ import annotations
 
 import csv
-import math
 import re
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Iterable
 
 from pipeline.common.errors import InputError
+from pipeline.common.executors import EXECUTORS, TaskFailed
 from pipeline.common.io import read_json, write_json
-from pipeline.common.registry import Registry
 from pipeline.trial import layout
 from pipeline.trial.lock import TrialBusy
 
@@ -66,7 +70,7 @@ class BatchConfig:
 
     trials: list = field(default_factory=list)  # TrialSpec (or dicts with prompt, seed, source)
     trial: TrialConfig = field(default_factory=TrialConfig)  # what every trial shares
-    executor: str = "local"  # trial executor: local (process pool) or ray
+    executor: str = "local"  # pipeline.common.executors: inline (this process), local (process pool) or ray
     workers: int = 1  # local: processes at once; ray: 0 means as many as Ray has CPUs
     # trials a worker process runs before it is replaced: later trials reuse its imports and its Taichi
     # runtime and kernels (seconds per trial); the bound caps what a process accumulates over trials
@@ -196,34 +200,6 @@ def _config_diff(trial: Path, cfg: TrialConfig) -> list[str]:
     return cfg.differences(read_json(Path(trial) / layout.TRIAL_JSON).get("config", {}))
 
 
-THREAD_ENVS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-               "LP_NUM_THREADS",  # Mesa llvmpipe, which renders the views
-               "CLAYSCULPT_TAICHI_THREADS")
-
-
-def limit_threads(n: int) -> None:
-    """Cap this worker process's thread pools (BLAS/OpenMP, torch, Mesa's llvmpipe, Taichi) at ``n``.
-
-    Each library would otherwise start one thread per core in every worker, so trials running side
-    by side fight over the same cores. Called first thing in a fresh worker, before those load.
-    """
-    import os
-    import sys
-
-    for name in THREAD_ENVS:
-        os.environ[name] = str(n)
-    if "torch" in sys.modules:  # already started: tell it too (otherwise OMP_NUM_THREADS does)
-        sys.modules["torch"].set_num_threads(n)
-
-
-def threads_per_trial(workers: int) -> int | None:
-    """Threads each of ``workers`` concurrent trials gets: the cores shared out; None for one worker."""
-    import os
-
-    workers = max(1, int(workers))
-    return None if workers == 1 else max(1, (os.cpu_count() or 1) // workers)
-
-
 def run_job(job: dict) -> dict:
     """Run (or resume) one trial; never raises. job: {name, config (TrialConfig dict), out}.
 
@@ -235,8 +211,6 @@ def run_job(job: dict) -> dict:
 
     t0 = time.perf_counter()
     out = Path(job["out"])
-    if job.get("threads"):
-        limit_threads(int(job["threads"]))
     try:
         cfg = from_dict(TrialConfig, job["config"], source=job["name"])
         meta = run_trial(cfg, out, resume=trial_state(out) != "new")
@@ -260,104 +234,12 @@ def run_job(job: dict) -> dict:
     return {"name": job["name"], "status": status, "reason": reason, "seconds": time.perf_counter() - t0}
 
 
-def exit_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
-    """In a worker process: exit as soon as the batch process that started it (``parent_pid``) is gone,
-    so a killed batch leaves no worker sculpting on into folders a restarted batch will use (the
-    trial it was writing resumes from its last finished step)."""
-    import os
-    import threading
-
-    def watch() -> None:
-        while True:
-            time.sleep(poll_s)
-            if os.getppid() != parent_pid:
-                os._exit(3)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
-
-
-# --- executors -----------------------------------------------------------------------------------
-Executor = Callable[[list, BatchConfig], Iterator[dict]]
-EXECUTORS: Registry[Executor] = Registry("trial executor")
-
-
-def run_jobs(jobs: list[dict]) -> list[dict]:
-    """Several trials one after another in this process (they share its imports and Taichi kernels)."""
-    return [run_job(j) for j in jobs]
-
-
-def worker_chunks(jobs: list, workers: int, per_worker: int) -> list[list]:
-    """Jobs dealt round-robin into chunks of at most ``per_worker``, and at least ``workers`` chunks
-    when there are that many jobs, so every worker has work."""
-    if not jobs:
-        return []
-    per = max(1, min(int(per_worker), math.ceil(len(jobs) / max(1, int(workers)))))
-    n = math.ceil(len(jobs) / per)
-    return [jobs[i::n] for i in range(n)]
-
-
-@EXECUTORS.register("local")
-def local_executor(jobs: list[dict], cfg: BatchConfig) -> Iterator[dict]:
-    """Trials in ``cfg.workers`` spawned processes at once, a fresh process for each chunk of up to
-    ``cfg.trials_per_worker`` trials; results come back as chunks finish.
-
-    (Chunks rather than the pool's own max_tasks_per_child, which can hang when it replaces a worker
-    on Python 3.11.)
-    """
-    import multiprocessing
-    import os
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    ctx = multiprocessing.get_context("spawn")
-    threads = threads_per_trial(cfg.workers)
-    chunks = worker_chunks([{**j, "threads": threads} for j in jobs], cfg.workers, cfg.trials_per_worker)
-    with ProcessPoolExecutor(max_workers=max(1, int(cfg.workers)), mp_context=ctx, max_tasks_per_child=1,
-                             initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
-        futures = {pool.submit(run_jobs, c): c for c in chunks}
-        for fut in as_completed(futures):
-            try:
-                yield from fut.result()
-            except Exception as e:  # the worker process died (killed, out of memory): trials it finished stand
-                for job in futures[fut]:
-                    if trial_state(Path(job["out"])) == "done":
-                        yield {"name": job["name"], "status": "done", "reason": None, "seconds": None}
-                    else:
-                        yield {"name": job["name"], "status": "failed",
-                               "reason": f"worker died: {type(e).__name__}: {e}", "seconds": None}
-
-
-@EXECUTORS.register("ray")
-def ray_executor(jobs: list[dict], cfg: BatchConfig) -> Iterator[dict]:
-    """One Ray task (1 CPU) per trial on a local Ray (``address`` None) or the cluster at ``address``;
-    a Ray worker process runs up to ``cfg.trials_per_worker`` trials before it is replaced.
-
-    The trial folders must be on storage every Ray node sees (a local Ray always does).
-    """
-    try:
-        import ray
-    except ModuleNotFoundError:
-        raise InputError("the 'ray' executor needs Ray: pip install 'claysculpt[ray]' (ray==2.60.0)",
-                         field="executor", value="ray") from None
-    started = False
-    if not ray.is_initialized():
-        kw: dict = {"address": cfg.address} if cfg.address else {"num_cpus": int(cfg.workers) or None}
-        ray.init(include_dashboard=False, log_to_driver=False, ignore_reinit_error=True, **kw)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1, max_calls=int(cfg.trials_per_worker))(run_job)
-        pending = {remote.remote({**j, "threads": 1}): j for j in jobs}  # each task holds 1 CPU
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                job = pending.pop(ref)
-                try:
-                    yield ray.get(ref)
-                except Exception as e:  # the task's worker died
-                    yield {"name": job["name"], "status": "failed", "reason": f"ray task failed: {type(e).__name__}: {e}",
-                           "seconds": None}
-    finally:
-        if started:
-            ray.shutdown()
+def lost_trial(job: dict, failed: TaskFailed) -> dict:
+    """run_job's result for a trial whose worker died: done if its folder says so (it finished before
+    the worker went), else failed with the executor's reason."""
+    if trial_state(Path(job["out"])) == "done":
+        return {"name": job["name"], "status": "done", "reason": None, "seconds": None}
+    return {"name": job["name"], "status": "failed", "reason": failed.reason, "seconds": None}
 
 
 # --- the batch -----------------------------------------------------------------------------------
@@ -420,7 +302,10 @@ def run_batch(cfg: BatchConfig, out: str | Path, *, progress: bool = True,
                   TextColumn("{task.fields[last]}"), console=console, disable=not progress) as bar:
         task = bar.add_task("trials", total=len(specs), completed=len(results), last="")
         if jobs:
-            for res in EXECUTORS.get(cfg.executor)(jobs, cfg):
+            run = EXECUTORS.get(cfg.executor)
+            for job, res in run(run_job, jobs, workers=int(cfg.workers), per_worker=int(cfg.trials_per_worker),
+                                address=cfg.address):
+                res = lost_trial(job, res) if isinstance(res, TaskFailed) else res
                 results[res["name"]] = res
                 bar.update(task, advance=1, last=f"{res['name']}: {res['status']}")
     rows = [_summary_row(specs[name], results[name]) for name in specs]
