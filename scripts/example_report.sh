@@ -21,5 +21,5 @@ for shape in X line flower column pyramid airplane chair pottery; do
   done
 done
 "$S" score "$runs"/*/
-.venv/bin/python -m analysis.example "$runs" --synthetic-raters 25 --seed 0 --out reports/example --force \
+"$S" report --scores "$runs" --synthetic-raters 25 --seed 0 --bootstrap 2000 --out reports/example --force \
   --title "Example report: the eight paper shapes in the clay world (ci preset) with SIMULATED raters"
