@@ -24,7 +24,8 @@ class AlphaConfig:
     ci: float = 0.95  # confidence level
 
     def check(self) -> "AlphaConfig":
-        """Raise InputError for an unknown level or method, a negative resample count, a bad level."""
+        """Raise InputError for an unknown level or method, a negative resample count, a confidence
+        level outside (0, 1), a negative seed."""
         alpha_mod.check_level(self.level)
         boot_mod.check_method(self.method)
         if self.bootstrap < 0:
@@ -32,6 +33,8 @@ class AlphaConfig:
                              value=self.bootstrap)
         if not 0 < self.ci < 1:
             raise InputError("the confidence level must be between 0 and 1", field="--ci", value=self.ci)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InputError("the seed must be an integer, 0 or more", field="--seed", value=self.seed)
         return self
 
 

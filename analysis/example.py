@@ -54,10 +54,10 @@ def find_trials(paths: list[str]) -> list[str]:
         elif p.is_dir():
             found = sorted(str(d.parent) for d in p.glob(f"*/{SCORES_JSON}"))
             if not found:
-                raise InputError(f"no scores.json in it or one level down (run `sculpt score` first)", file=str(p))
+                raise InputError("no scores.json in it or one level down (run `sculpt score` first)", file=str(p))
             out += found
         else:
-            raise InputError("no such file or directory", file=str(p))
+            raise InputError("no scores.json here: no such file or directory", file=str(p))
     return out
 
 
@@ -90,6 +90,8 @@ def with_synthetic_ratings(trials: list[str], out: str | Path, raters: int, seed
     CSV written (``<out>-synthetic-ratings.csv``), the title marked SYNTHETIC and the methods' note."""
     if raters < 2:
         raise InputError("needs at least 2 raters", field="--synthetic-raters", value=raters)
+    if seed < 0:
+        raise InputError("the seed must be 0 or more", field="--synthetic-seed", value=seed)
     cfg = SyntheticRatings(raters=raters, seed=seed)
     out = Path(out)
     if out.exists() and not force:

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from pipeline.common.errors import InputError
+from pipeline.trial.ratings import source_order
 
 
 @dataclass
@@ -87,7 +88,8 @@ def welch(a, b, *, labels: tuple[str, str] = ("a", "b"), ci: float = 0.95) -> We
 
 
 def group_levels(df, column: str, path: str, levels: list[str] | None) -> list[str]:
-    """The two levels of ``column``: ``levels`` if given (each must occur), else exactly the two present.
+    """The two levels of ``column``: ``levels`` if given (each must occur), else exactly the two present,
+    in the contract's source order (pipeline.trial.ratings.source_order: pipeline before oracle).
 
     A third level (without ``levels``) is an InputError naming the row where it first occurs.
     """
@@ -115,7 +117,7 @@ def group_levels(df, column: str, path: str, levels: list[str] | None) -> list[s
                                              f"pick two with --levels A,B")
     if len(seen) < 2:
         raise where(path, "all rows", column, f"needs two levels to compare, found {seen}")
-    return sorted(seen)
+    return source_order(seen)  # pipeline before oracle: the difference is pipeline - oracle, as in the report
 
 
 def welch_table(df, *, value: str, between: str, by: str | None = None, levels: list[str] | None = None,

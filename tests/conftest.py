@@ -3,9 +3,23 @@
 from __future__ import annotations
 
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+# Shared test helpers (fake servers, scripted backends, synthetic inputs, repo_paths) live in tests/helpers/
+# and are imported by bare name from test files at any depth under tests/. The repository root goes on the
+# path too: pytest puts tests/ there (for this file), and tests/pipeline/, tests/analysis/, ... mirror the
+# packages' names without an __init__.py, so with only the editable install to find the real packages
+# (a bare `pytest`, or a run from another folder) `import pipeline` would find tests/pipeline/ instead.
+_TESTS = Path(__file__).resolve().parent
+for _path in (_TESTS.parent, _TESTS / "helpers"):
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
+
+from repo_paths import TESTS_DATA  # noqa: E402
 
 # Never reach for a model hub from a test.
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -22,15 +36,13 @@ def rng() -> np.random.Generator:
 def checkpoint(tmp_path_factory) -> str:
     """A tiny grasp-model checkpoint trained on the committed sample (tests/data/action_sample, debug
     scale, random quality), for trials whose refinement may need a grasp model."""
-    from pathlib import Path
-
     import torch
 
     from pipeline.action_model.train import ActionConfig, train_actions
 
     torch.set_num_threads(1)
     out = tmp_path_factory.mktemp("ckpt") / "run"
-    sample = str(Path(__file__).parent / "data" / "action_sample")
+    sample = str(TESTS_DATA / "action_sample")
     return str(train_actions(ActionConfig(data=sample, mode="end_to_end", pretrained=""), out, debug=True,
                              progress=False))
 

@@ -9,7 +9,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-PIPELINE = Path(__file__).resolve().parents[1] / "pipeline"
+from repo_paths import REPO_ROOT
+
+PIPELINE = REPO_ROOT / "pipeline"
 
 TRANSPORTS = ("pipeline.llm", "pipeline.llm.base", "pipeline.llm.openai_compat", "pipeline.llm.gemini",
               "pipeline.llm.gguf", "pipeline.llm.replay", "pipeline.llm.guard")

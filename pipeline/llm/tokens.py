@@ -5,7 +5,7 @@ in-process GGUF model); otherwise ``estimate_tokens`` gives an upper bound for t
 tokenizers of the usual open models, which split numbers into single digits (SmolLM2) or groups of
 up to three (Llama 3): one token per digit, per punctuation mark, per newline run, and per word
 piece of up to six letters, plus a safety margin. For the clusters' text it over-counts SmolLM2's
-tokenizer by 10-20% (measured in tests/test_llm_budget.py's reference counts).
+tokenizer by 10-20% (measured in tests/pipeline/llm/test_llm_budget.py's reference counts).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ records the correspondence: region ``i`` of the previous step is region ``from_p
 Use it to follow a region (e.g. the cluster a sub-goal modified) across a grasp.
 
 Documented accuracy on the simulator's captures (``pipeline.world.observe.capture``, tested in
-tests/test_perception_capture.py): every perceived clay point lies within 5 mm of a particle (mean
+tests/pipeline/perception/test_perception_capture.py): every perceived clay point lies within 5 mm of a particle (mean
 under 2 mm: the rendered surface is a smoothed mesh around the particles), no table or background
 point survives, and CD(clay, particles) < 6 mm; most of that CD is the interior and underside of the
 clay, which no camera sees.

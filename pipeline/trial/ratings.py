@@ -33,6 +33,13 @@ SOURCE_LABELS = {
 }
 
 
+def source_order(sources) -> list[str]:
+    """``sources`` in the one order every table and test uses: pipeline, oracle, human, then the others
+    alphabetically (so a difference is always pipeline - oracle, as the report states it)."""
+    known = list(SOURCE_LABELS)
+    return sorted(dict.fromkeys(sources), key=lambda s: (known.index(s) if s in known else len(known), s))
+
+
 def source_label(source: str, labels: dict[str, str] | None = None) -> str:
     """How ``source`` is shown: the caller's label, else SOURCE_LABELS, else the source itself."""
     return (labels or {}).get(source) or SOURCE_LABELS.get(source) or source

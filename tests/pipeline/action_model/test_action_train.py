@@ -6,7 +6,6 @@ import csv
 import json
 import shutil
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,9 +20,10 @@ from pipeline.action_model.train import (ActionConfig, PretrainConfig, dataset_i
 from pipeline.cli.main import main
 from pipeline.common.errors import InputError
 from pipeline.world.base import Grasp
+from repo_paths import TESTS_DATA
 
 torch.set_num_threads(1)
-SAMPLE = str(Path(__file__).parent / "data" / "action_sample")
+SAMPLE = str(TESTS_DATA / "action_sample")
 
 
 @pytest.fixture(scope="module")

@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
 from pipeline.llm.base import LLMRequest
 from pipeline.llm.extract import extract_json
 from pipeline.roles import schemas
+from repo_paths import TESTS_DATA
 from scripted_backend import ScriptedBackend
 
-DATA = Path(__file__).parent / "data" / "llm_replies"
+DATA = TESTS_DATA / "llm_replies"
 RECORDED = sorted(p for p in DATA.glob("*.json") if "raw" in json.loads(p.read_text()))
 
 

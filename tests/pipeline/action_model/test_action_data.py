@@ -3,8 +3,6 @@ pre-training set and the three representations."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -16,8 +14,9 @@ from pipeline.action_model.toy import toy_dataset
 from pipeline.common.errors import InputError
 from pipeline.geometry.distances import chamfer, emd
 from pipeline.world.base import ACTION_BOUNDS, action_bounds_arrays
+from repo_paths import TESTS_DATA
 
-SAMPLE = Path(__file__).parent / "data" / "action_sample"
+SAMPLE = TESTS_DATA / "action_sample"
 
 
 def test_random_stacks_are_supported_and_connected(rng):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pipeline.cli.main import main
-from test_report_end_to_end import make_inputs
+from report_inputs import make_inputs
 
 CHROMIUM = next((p for p in ("/usr/bin/chromium", shutil.which("chromium"), shutil.which("chromium-browser"),
                              shutil.which("google-chrome")) if p and Path(p).exists()), None)

@@ -7,7 +7,7 @@ import json
 import pandas as pd
 
 from analysis import example
-from test_report_end_to_end import make_inputs
+from report_inputs import make_inputs
 
 
 def test_example_with_synthetic_ratings(tmp_path):

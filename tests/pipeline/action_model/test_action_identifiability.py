@@ -9,6 +9,7 @@ import numpy as np
 from pipeline.action_model.identifiability import assess, rz_by_width_loss, wrapped_rz_error
 from pipeline.action_model.toy import toy_squeeze
 from pipeline.world.base import Grasp
+from repo_paths import TESTS_DATA
 
 
 def _cylinder(rng, n=4000, r=0.015, h=0.02):
@@ -58,11 +59,10 @@ def test_clean_squeezes_are_identified_and_noise_hides_them():
 
 def test_cli_prints_the_reference_and_refuses_bad_input(capsys):
     import json
-    from pathlib import Path
 
     from pipeline.cli.main import main
 
-    sample = str(Path(__file__).parent / "data" / "action_sample")
+    sample = str(TESTS_DATA / "action_sample")
     assert main(["train", "identifiability", "--data", sample, "--split", "test"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["split"] == "test" and out["tuples"] > 0 and 0 <= out["rz_mse"] and 0 <= out["rz_error_deg_median"] <= 90

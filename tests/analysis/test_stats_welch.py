@@ -55,13 +55,14 @@ def test_welch_table_pooled_and_by_shape():
                 rows.append({"shape": shape, "source": source, "rating": str(int(v))})
     df = pd.DataFrame(rows)
     res = welch_table(df, value="rating", between="source", by="shape")
-    assert res["levels"] == ["oracle", "pipeline"]
+    # one sign everywhere: pipeline - oracle, as the report states it (the CLI once gave oracle - pipeline)
+    assert res["levels"] == ["pipeline", "oracle"] and res["difference"] == "pipeline - oracle"
     vals = df["rating"].astype(float)
-    ref = stats.ttest_ind(vals[df.source == "oracle"], vals[df.source == "pipeline"], equal_var=False)
-    assert res["pooled"]["t"] == pytest.approx(ref.statistic)
+    ref = stats.ttest_ind(vals[df.source == "pipeline"], vals[df.source == "oracle"], equal_var=False)
+    assert res["pooled"]["t"] == pytest.approx(ref.statistic) and res["pooled"]["t"] < 0
     sub = df[df["shape"] == "line"]
     v = sub["rating"].astype(float)
-    ref = stats.ttest_ind(v[sub.source == "oracle"], v[sub.source == "pipeline"], equal_var=False)
+    ref = stats.ttest_ind(v[sub.source == "pipeline"], v[sub.source == "oracle"], equal_var=False)
     assert res["by_level"]["line"]["p"] == pytest.approx(ref.pvalue)
     assert res["by_level"]["X"]["n_a"] == 20
 
@@ -96,5 +97,26 @@ def test_welch_cli_where_filter_on_ratings(tmp_path, capsys):
     assert main(["stats", "welch", str(path), "--value", "rating", "--between", "source",
                  "--where", "question=prompt"]) == 0
     res = json.loads(capsys.readouterr().out)["results"]["pooled"]
-    ref = stats.ttest_ind([4, 5, 4, 5, 4, 5], [1, 2, 3, 1, 2, 3], equal_var=False)
-    assert res["t"] == pytest.approx(ref.statistic) and res["n_a"] == 6
+    ref = stats.ttest_ind([1, 2, 3, 1, 2, 3], [4, 5, 4, 5, 4, 5], equal_var=False)  # pipeline - oracle
+    assert res["t"] == pytest.approx(ref.statistic) and res["t"] < 0 and res["n_a"] == 6
+
+
+def test_the_cli_and_the_report_give_the_same_sign(tmp_path, capsys):
+    from pipeline.trial.ratings import source_order
+
+    assert source_order(["oracle", "zeta", "human", "pipeline", "alpha"]) == [
+        "pipeline", "oracle", "human", "alpha", "zeta"]
+    path = tmp_path / "scores.csv"
+    pd.DataFrame({"shape": ["X"] * 4, "source": ["oracle", "oracle", "pipeline", "pipeline"],
+                  "clip": [0.30, 0.31, 0.25, 0.26]}).to_csv(path, index=False)
+    assert main(["stats", "welch", str(path), "--value", "clip", "--between", "source"]) == 0
+    res = json.loads(capsys.readouterr().out)["results"]
+    assert res["difference"] == "pipeline - oracle" and res["pooled"]["diff"] == pytest.approx(-0.05)
+
+
+def test_a_negative_seed_is_refused_in_one_line(tmp_path, capsys):
+    path = tmp_path / "r.csv"
+    path.write_text("rater_id,item_id,question,rating\nr1,a,prompt,3\nr2,a,prompt,4\n")
+    assert main(["stats", "alpha", str(path), "--seed", "-1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--seed" in err[0] and "-1" in err[0]

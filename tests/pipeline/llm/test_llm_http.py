@@ -7,14 +7,14 @@ import json
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from pathlib import Path
 
 import pytest
 
 from pipeline.llm import make_backend
 from pipeline.roles.requests import planner_request, termination_request
+from repo_paths import TESTS_DATA
 
-DATA = Path(__file__).parent / "data" / "llm_replies"
+DATA = TESTS_DATA / "llm_replies"
 
 
 class Replayer:

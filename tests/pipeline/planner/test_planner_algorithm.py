@@ -37,7 +37,7 @@ def test_paper_shape_plan_is_valid_and_matches_the_prior(rule, shape):
 def test_line_variants_give_six_different_plans(rule):
     occ = {s: frozenset(map(tuple, plan(s, rule)["cells"])) for s in LINE_VARIANTS + ["line"]}
     assert len({occ[s] for s in LINE_VARIANTS}) == 6
-    # a thin line is the line's balls, thinner in its smooth goal (tests/test_prior_templates.py)
+    # a thin line is the line's balls, thinner in its smooth goal (tests/pipeline/prior/test_prior_templates.py)
     assert occ["a thin line"] == occ["line"]
     assert len(occ["a long line"]) > len(occ["line"]) > len(occ["a short line"])
     assert max(c[2] for c in occ["a tall line"]) == 1

@@ -8,7 +8,7 @@ from scipy import stats
 
 from analysis.fits import compute_fits, least_squares
 from analysis.scores_table import step_rows
-from test_report_end_to_end import TEMPLATES, scores_json
+from report_inputs import TEMPLATES, scores_json
 
 
 def test_least_squares_matches_linregress(rng):

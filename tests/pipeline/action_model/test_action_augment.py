@@ -13,6 +13,7 @@ from pipeline.action_model.grasp_data import local_width
 from pipeline.action_model.train import ActionConfig, train_actions
 from pipeline.action_model.checkpoint import read_checkpoint
 from pipeline.world.base import denormalize_actions, normalize_actions
+from repo_paths import TESTS_DATA
 
 torch.set_num_threads(1)
 
@@ -80,11 +81,9 @@ def test_off_is_the_identity():
 
 
 def test_augmented_training_is_deterministic_and_keeps_a_frozen_embedding(tmp_path):
-    from pathlib import Path
-
     from pipeline.action_model.train import PretrainConfig, pretrain
 
-    sample = str(Path(__file__).parent / "data" / "action_sample")
+    sample = str(TESTS_DATA / "action_sample")
     pre = pretrain(PretrainConfig(data=sample), tmp_path / "pre", debug=True, progress=False)
     cfg = ActionConfig(data=sample, mode="frozen", pretrained=str(pre), augment_rotate=True, augment_mirror=True)
     a = read_checkpoint(train_actions(cfg, tmp_path / "a", debug=True, progress=False))

@@ -14,10 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))
-sys.path.insert(0, str(Path(__file__).parent / "data" / "llm_token_counts"))
+from fake_llm_server import FakeLLMServer, chat_tokens
+from repo_paths import TESTS_DATA
 
-from fake_llm_server import FakeLLMServer, chat_tokens  # noqa: E402
+# The reference token counts and the script that made them (tests/data/llm_token_counts/make.py).
+TOKEN_COUNTS = TESTS_DATA / "llm_token_counts"
+sys.path.insert(0, str(TOKEN_COUNTS))
+
 from make import prompts, synthetic_clusters  # noqa: E402
 
 from pipeline.llm import make_backend  # noqa: E402
@@ -29,7 +32,7 @@ from pipeline.roles.forms import CLUSTER_FORMS, PromptDoesNotFit, ask_fitted, cl
 from pipeline.roles.requests import planner_request, subgoal_request  # noqa: E402
 from pipeline.roles.schemas import SUBGOAL  # noqa: E402
 
-REFERENCE = json.loads((Path(__file__).parent / "data" / "llm_token_counts" / "reference.json").read_text())
+REFERENCE = json.loads((TOKEN_COUNTS / "reference.json").read_text())
 FORM_NAMES = [f.name for f in CLUSTER_FORMS]
 
 
