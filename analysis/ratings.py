@@ -14,6 +14,7 @@ Attention-check answers of a survey export (``attention_check`` true, or source
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from pipeline.common.errors import InputError
@@ -40,6 +41,10 @@ def read_csv_strings(path: str | Path):
         raise InputError("empty file: no header row", file=str(path)) from None
     except (pd.errors.ParserError, UnicodeDecodeError) as e:
         raise InputError(f"not a readable CSV: {str(e).splitlines()[0]}", file=str(path)) from None
+    if not isinstance(df.index, pd.RangeIndex):  # rows with one field more than the header: pandas
+        # would take the first column as the index and shift every value one column left
+        raise InputError("row 1: the rows have more fields than the header row (a trailing comma on "
+                         "each row?)", file=str(path))
     df.columns = [str(c).strip() for c in df.columns]
     return df.apply(lambda col: col.str.strip())
 
@@ -52,14 +57,14 @@ def require_columns(df, path: str | Path, columns: tuple[str, ...]) -> None:
                         f"required column is missing (found: {', '.join(map(str, df.columns)) or 'none'})")
 
 
+_RATING = re.compile(r"\+?([0-9]+)(?:\.0*)?")  # ASCII digits only: '3', '3.0', '+3'
+
+
 def _parse_rating(text: str) -> int | None:
-    try:
-        value = float(text)
-    except ValueError:
-        return None
-    if not value.is_integer():
-        return None
-    return int(value)
+    """The integer a rating cell holds, or None: only ASCII digits with an optional '.0' count
+    ('3', '3.0'); float() would also take '1e0', '1_0', fullwidth or Arabic-Indic digits."""
+    m = _RATING.fullmatch(text)
+    return int(m.group(1)) if m else None
 
 
 def load_ratings(path: str | Path, *, items: str | Path | None = None):
@@ -104,6 +109,7 @@ def load_ratings(path: str | Path, *, items: str | Path | None = None):
                                          f"for item {r['item_id']!r} twice")
     if items is not None:
         df = _join_items(df, path, items)
+    _one_shape_and_source_per_item(df, path)
     for col in ("shape", "source"):
         if col in df.columns:
             blank = df.index[df[col] == ""]
@@ -111,6 +117,19 @@ def load_ratings(path: str | Path, *, items: str | Path | None = None):
                 raise where(path, int(blank[0]) + 1, col, f"blank {col} (give it here or with --items)")
     df.attrs["attention_rows_dropped"] = dropped
     return df
+
+
+def _one_shape_and_source_per_item(df, path: str | Path) -> None:
+    """An item is one sculpture: every row of it must give the same shape and source."""
+    for col in ("shape", "source"):
+        if col not in df.columns:
+            continue
+        first: dict[str, str] = {}
+        for idx, item, value in zip(df.index, df["item_id"], df[col]):
+            seen = first.setdefault(item, value)
+            if value != seen:
+                raise where(path, int(idx) + 1, col, f"item {item!r} has {col} {value!r} here and {seen!r} "
+                                                     "on an earlier row")
 
 
 def load_items(path: str | Path) -> dict[str, dict[str, str]]:

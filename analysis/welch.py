@@ -124,9 +124,10 @@ def welch_table(df, *, value: str, between: str, by: str | None = None, levels: 
                 ci: float = 0.95, path: str = "table") -> dict:
     """Welch tests of ``value`` between the two levels of ``between``, pooled and per level of ``by``.
 
-    ``df`` is a DataFrame of strings or numbers; ``value`` cells must be numbers (blank = missing).
-    Rows are named in errors as ``index + 1`` (the data row of the file ``df`` was read from).
-    Returns {"value", "between", "by", "levels", "pooled": {...}, "by_level": {level: {...}}}.
+    ``df`` is a DataFrame of strings or numbers; ``value`` cells must be numbers (blank = missing, left
+    out and counted in "missing"; a word such as 'nan' is an error). Rows are named in errors as
+    ``index + 1`` (the data row of the file ``df`` was read from). Returns {"value", "between", "by",
+    "levels", "difference", "missing", "pooled": {...}, "by_level": {level: {...}}}.
     """
     from .ratings import where
 
@@ -143,6 +144,8 @@ def welch_table(df, *, value: str, between: str, by: str | None = None, levels: 
             if v == "":
                 nums.append(np.nan)
                 continue
+            if v.lower().lstrip("+-") in ("nan", "inf", "infinity"):  # missing is blank, never a word
+                raise where(path, n, value, f"{v!r} is not a number (leave a missing value blank)")
             try:
                 v = float(v)
             except ValueError:
@@ -162,7 +165,8 @@ def welch_table(df, *, value: str, between: str, by: str | None = None, levels: 
 
     everything = np.ones(len(df), dtype=bool)
     out = {"value": value, "between": between, "by": by, "levels": lv,
-           "difference": f"{lv[0]} - {lv[1]}", "pooled": test(everything), "by_level": {}}
+           "difference": f"{lv[0]} - {lv[1]}", "missing": int(np.isnan(vals).sum()),  # blank cells, left out
+           "pooled": test(everything), "by_level": {}}
     if by is not None:
         keys = df[by].astype(str).to_numpy()
         for level in sorted(set(keys)):

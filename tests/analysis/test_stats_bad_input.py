@@ -35,6 +35,13 @@ CASES = {
     "rating 3.5": (bad(1, "r1,a,prompt,3.5,X,oracle"), "row 1", "rating"),
     "unknown question": (bad(4, "r2,b,looks,3,X,pipeline"), "row 4", "question"),
     "duplicate answer": (GOOD + ["r1,a,prompt,2,X,oracle"], "row 9", "rater_id"),
+    # float() would take these; a rating is ASCII digits (each reported as typed)
+    "rating fullwidth 3": (bad(2, "r2,a,prompt,\uff13,X,oracle"), "row 2", "rating"),
+    "rating arabic-indic 3": (bad(2, "r2,a,prompt,\u0663,X,oracle"), "row 2", "rating"),
+    "rating 1e0": (bad(3, "r1,b,prompt,1e0,X,pipeline"), "row 3", "rating"),
+    "rating 1_0": (bad(3, "r1,b,prompt,1_0,X,pipeline"), "row 3", "rating"),
+    "an item with two shapes": (bad(6, "r2,a,quality,4,line,oracle"), "row 6", "shape"),
+    "an item with two sources": (bad(6, "r2,a,quality,4,X,pipeline"), "row 6", "source"),
 }
 
 
@@ -126,3 +133,26 @@ def test_bad_settings(tmp_path, capsys):
     assert "hayes-krippendorff" in capsys.readouterr().err
     assert main(["report", "--ratings", str(path), "--out", str(tmp_path / "r"), "--sources", "a"]) == 2
     assert not (tmp_path / "r").exists()
+
+
+def test_a_trailing_comma_on_every_row_is_named_not_misread(tmp_path, capsys):
+    path = table(tmp_path, [GOOD[0]] + [row + "," for row in GOOD[1:]])
+    assert main(["stats", "alpha", str(path), "--bootstrap", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "trailing comma" in err[0] and "unknown question" not in err[0]
+
+
+def test_the_ratings_as_typed_are_in_the_error(tmp_path, capsys):
+    path = table(tmp_path, bad(3, "r1,b,prompt,1_0,X,pipeline"))
+    assert main(["stats", "alpha", str(path), "--bootstrap", "0"]) == 2
+    assert "'1_0'" in capsys.readouterr().err  # not reported as 10
+
+
+def test_welch_refuses_a_nan_word_and_counts_blank_cells(tmp_path, capsys):
+    rows = ["trial,shape,source,clip"] + [f"t{i},X,{'pipeline' if i % 2 else 'oracle'},0.{30 + i}" for i in range(8)]
+    path = table(tmp_path, rows[:3] + ["t9,X,oracle,nan"] + rows[3:], name="scores.csv")
+    assert main(["stats", "welch", str(path), "--value", "clip", "--between", "source"]) == 2
+    assert "'nan'" in capsys.readouterr().err
+    path = table(tmp_path, rows[:3] + ["t9,X,oracle,"] + rows[3:], name="scores.csv")
+    assert main(["stats", "welch", str(path), "--value", "clip", "--between", "source"]) == 0
+    assert json.loads(capsys.readouterr().out)["results"]["missing"] == 1
