@@ -102,6 +102,9 @@ def cmd_welch(args) -> int:
                     "would be pooled; pick one with --where question=prompt")
     result = welch_table(df, value=args.value, between=args.between, by=args.by, levels=_levels(args.levels),
                          ci=args.ci, path=args.table)
+    from .multiple import adjust_welch_family
+
+    adjust_welch_family({args.value: result}, family=f"the per-{args.by} tests of this table" if args.by else "none")
     config = {"table": args.table, "items": args.items, "value": args.value, "between": args.between, "by": args.by,
               "levels": args.levels, "where": args.where or [], "ci": args.ci}
     _print_json({"command": "stats welch", "config": config, "results": result, "versions": _versions()})

@@ -25,7 +25,7 @@ from pipeline.common.errors import InputError
 from pipeline.common.io import dumps, write_json
 
 from . import ratings as ratings_mod
-from . import scores_table, table2
+from . import multiple, scores_table, table2
 from .agreement import AlphaConfig, alpha_by_question
 from .fits import compute_fits
 from .welch import welch_table
@@ -140,22 +140,25 @@ def welch_results(scores_df, ratings, cfg: ReportConfig) -> tuple[dict, list[str
         df = df[df["source"].astype(str).isin(levels)]
         out[name] = welch_table(df, value=value, between="source", by="shape", levels=levels, ci=cfg.ci,
                                 path=name)
-    return out, notes
+    from .multiple import adjust_welch_family
+
+    return adjust_welch_family(out), notes
 
 
 # --- presentation ------------------------------------------------------------------------------------
 
 def _welch_grid(results: dict) -> tuple[list[str], list[list[str]]]:
     head = ["Measure", "Shape", "a", "n a", "mean a ± sd", "b", "n b", "mean b ± sd", "diff (a − b)",
-            "CI", "t", "df", "p", "Hedges' g", "Note"]
+            "CI", "t", "df", "p", "p Holm", "p BH", "Hedges' g", "Note"]
     body = []
     for name, res in results.items():
         entries = [("all shapes", res["pooled"])] + list(res["by_level"].items())
         for shape, r in entries:
             ci = "–" if r["diff_low"] is None else f"[{r['diff_low']:.3f}, {r['diff_high']:.3f}]"
+            adj = [_fmt_p(r[k]) if r.get(k) is not None else "–" for k in ("p_holm", "p_bh")]
             body.append([name, shape, r["a"], str(r["n_a"]), f"{_fmt(r['mean_a'])} ± {_fmt(r['std_a'])}",
                          r["b"], str(r["n_b"]), f"{_fmt(r['mean_b'])} ± {_fmt(r['std_b'])}", _fmt(r["diff"]), ci,
-                         _fmt(r["t"], 2), _fmt(r["df"], 1), _fmt_p(r["p"]), _fmt(r["hedges_g"], 2),
+                         _fmt(r["t"], 2), _fmt(r["df"], 1), _fmt_p(r["p"]), *adj, _fmt(r["hedges_g"], 2),
                          r["note"] or ""])
     return head, body
 
@@ -367,7 +370,9 @@ def _write_parts(tmp: Path, cfg: ReportConfig, t2cfg, t2rows, welch_res, alpha_r
         (tmp / "welch.md").write_text(table2.grid_markdown(head, body))
         sections.append({"id": "welch", "title": "Welch's t-tests between sources", "text": [
             f"a = '{cfg.sources[0]}', b = '{cfg.sources[1]}'; pooled over all shapes and per shape. "
-            "Also in welch.json and welch.md."], "tables": [{"title": None, "header": head, "body": body}],
+            f"p Holm (family-wise) and p BH (Benjamini-Hochberg, false discovery rate) adjust the raw p over "
+            f"{next(iter(welch_res.values()))['multiple_comparisons']['tests']} tests: {multiple.FAMILY}; the "
+            "pooled rows are not adjusted. Also in welch.json and welch.md."], "tables": [{"title": None, "header": head, "body": body}],
             "figures": [], "bullets": []})
     if alpha_res:
         (tmp / "alpha.json").write_text(dumps(alpha_res, indent=2) + "\n")
