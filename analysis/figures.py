@@ -104,3 +104,54 @@ def trajectory_fits(steps, path: str | Path, *, metric: str, source: str, ncols:
                                                                    (fit.slope, fit.intercept, fit.r2)),
                             n=len(t.steps)))
     return fits
+
+
+def _final_view(trial_dir: Path) -> Path | None:
+    """The trial's largest final iso view (what raters see), else its largest final view of any camera."""
+    views = sorted((trial_dir / "final").glob("view_*_*.png"), key=lambda p: int(p.stem.rsplit("_", 1)[-1]))
+    iso = [p for p in views if p.name.startswith("view_iso_")]
+    return (iso or views or [None])[-1]
+
+
+def sculpture_grid(scores: list[dict], path: str | Path, sources: list[str], labels: dict | None = None,
+                   cell: int = 200) -> Path | None:
+    """A picture of every final sculpture: shapes as rows (the paper's order first), sources as columns,
+    the lowest-seed trial of each pair, from the trial folder next to each scores.json. None when no
+    trial has a final view."""
+    from PIL import Image, ImageDraw
+
+    from pipeline.trial.ratings import shape_order, source_label
+
+    picked: dict[tuple[str, str], tuple] = {}
+    for s in scores:
+        if s["source"] not in sources:
+            continue
+        view = _final_view(Path(s["_file"]).parent)
+        key = (s["shape"], s["source"])
+        seed = s.get("seed") if isinstance(s.get("seed"), int) else 0
+        if view is not None and (key not in picked or seed < picked[key][0]):
+            picked[key] = (seed, view)
+    if not picked:
+        return None
+    shapes = shape_order(s for s, _ in picked)
+    head_h, left_w, pad = 28, 110, 4
+    img = Image.new("RGB", (left_w + len(sources) * (cell + pad), head_h + len(shapes) * (cell + pad)), "white")
+    draw = ImageDraw.Draw(img)
+    for j, source in enumerate(sources):
+        draw.text((left_w + j * (cell + pad) + 6, 8), source_label(source, labels), fill="black")
+    for i, shape in enumerate(shapes):
+        y = head_h + i * (cell + pad)
+        draw.text((6, y + cell // 2 - 6), shape, fill="black")
+        for j, source in enumerate(sources):
+            x = left_w + j * (cell + pad)
+            if (shape, source) in picked:
+                seed, view = picked[(shape, source)]
+                with Image.open(view) as im:
+                    img.paste(im.convert("RGB").resize((cell, cell)), (x, y))
+                draw.text((x + 4, y + cell - 14), f"seed {seed}", fill="gray")
+            else:
+                draw.rectangle([x, y, x + cell - 1, y + cell - 1], outline="lightgray")
+                draw.text((x + 8, y + cell // 2 - 6), "no trial", fill="gray")
+    path = Path(path)
+    img.save(path, format="PNG", compress_level=3)
+    return path

@@ -25,7 +25,7 @@ from pipeline.common.errors import InputError
 from pipeline.common.io import dumps, write_json
 
 from . import ratings as ratings_mod
-from . import multiple, scores_table, table2
+from . import figures, multiple, scores_table, table2
 from .agreement import AlphaConfig, alpha_by_question
 from .fits import compute_fits
 from .welch import welch_table
@@ -280,6 +280,7 @@ def make_report(cfg: ReportConfig, command: str | None = None) -> Path:
         notes.append("Figures were not drawn (--no-figures).")
     if not scores:
         notes.append("No scores were given: CLIP, LLM, their Welch tests and the trajectory fits are omitted.")
+    notes += scores_table.missing_scores(scores)  # every missing score, with the reason its trials give
 
     t2cfg = table2.Table2Config(sources=tuple(cfg.sources))
     t2rows = table2.build(scores_df, grouped, t2cfg) if (scores_df is not None or grouped is not None) else []
@@ -293,6 +294,13 @@ def make_report(cfg: ReportConfig, command: str | None = None) -> Path:
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".partial"))
     try:
         sections = _write_parts(tmp, cfg, t2cfg, t2rows, welch_res, alpha_res, grouped, steps, scores_df)
+        if scores and cfg.figures:
+            grid = figures.sculpture_grid(scores, tmp / "figures" / "sculptures.png", list(cfg.sources))
+            if grid is not None:
+                sections.insert(0, {"id": "sculptures", "title": "The sculptures", "text": [
+                    "The final view of every trial (the image raters see), shape by source; the lowest seed where "
+                    "there are several."], "tables": [], "bullets": [],
+                    "figures": [_figure(grid, "Final sculptures", "Final iso view of each trial, shape x source.")]})
         sections.append({"id": "methods", "title": "Methods and settings", "text": [],
                          "tables": [], "figures": [], "bullets": _methods(cfg, alpha_res, have_groups)})
         versions = report_versions()
@@ -345,8 +353,6 @@ def _figure(path: Path, title: str, caption: str) -> dict:
 
 def _write_parts(tmp: Path, cfg: ReportConfig, t2cfg, t2rows, welch_res, alpha_res, grouped, steps,
                  scores_df) -> list[dict]:
-    from . import figures
-
     sections: list[dict] = []
     fig_dir = tmp / "figures"
     fig_dir.mkdir()

@@ -140,3 +140,28 @@ def step_rows(scores: list[dict]):
                                  "is_final": is_final, "score": float(value)})
     return pd.DataFrame(rows, columns=["trial", "shape", "source", "metric", "template", "step", "is_final",
                                        "score"])
+
+
+# scores.json blocks that say why a score is missing, and the label a reader knows it by
+_BLOCKS = (("clip", "CLIP"), ("pointclip", "PointCLIP-v2"), ("llm_rating", "LLM rating"))
+
+
+def missing_scores(scores: list[dict]) -> list[str]:
+    """One line per score that some trials lack, with the reason each gives: 'CLIP: not computed for
+    16 of 16 trials: <reason>' (the reasons scores.json records; geometry's is ``geometry_reason``)."""
+    n = len(scores)
+    out = []
+    for key, label in (*_BLOCKS, ("geometry", "Geometry")):
+        reasons: dict[str, int] = {}
+        for s in scores:
+            block = s.get(key)
+            if key == "geometry":
+                if block is None:
+                    r = s.get("geometry_reason") or "not recorded"
+                    reasons[r] = reasons.get(r, 0) + 1
+            elif isinstance(block, dict) and not block.get("available", True):
+                r = block.get("reason") or "not recorded"
+                reasons[r] = reasons.get(r, 0) + 1
+        for reason, k in reasons.items():
+            out.append(f"{label}: not computed for {k} of {n} trials: {reason}")
+    return out

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from evaluation.metrics import METRICS
-from pipeline.trial.ratings import QUESTION_LABELS, QUESTIONS
+from pipeline.trial.ratings import QUESTION_LABELS, QUESTIONS, shape_order
 from pipeline.trial.ratings import source_label as _label
 
 ALL = "all shapes"
@@ -49,7 +49,8 @@ def build(scores=None, ratings=None, config: Table2Config | None = None) -> list
 
     ``scores``: summary rows (DataFrame with shape, source, clip, llm) or None.
     ``ratings``: validated ratings (DataFrame with shape, source, question, rating) or None.
-    Shapes appear in the order first seen (scores, then ratings); 'all shapes' is last.
+    Shapes: the paper's eight first, in its order, then the others as first seen (scores, then ratings);
+    'all shapes' is last.
     """
     cfg = config or Table2Config()
     shapes: list[str] = []
@@ -59,7 +60,7 @@ def build(scores=None, ratings=None, config: Table2Config | None = None) -> list
                 if s not in shapes:
                     shapes.append(s)
     rows = []
-    for shape in shapes + [ALL]:
+    for shape in shape_order(shapes) + [ALL]:
         row: dict = {"shape": shape}
         for source in cfg.sources:
             cells = {}

@@ -33,6 +33,15 @@ SOURCE_LABELS = {
 }
 
 
+PAPER_SHAPES = ("X", "line", "flower", "column", "pyramid", "airplane", "chair", "pottery")  # its Table 2's rows
+
+
+def shape_order(shapes) -> list[str]:
+    """``shapes`` with the paper's eight first, in its order, then the others as first seen."""
+    seen = list(dict.fromkeys(shapes))
+    return [s for s in PAPER_SHAPES if s in seen] + [s for s in seen if s not in PAPER_SHAPES]
+
+
 def source_order(sources) -> list[str]:
     """``sources`` in the one order every table and test uses: pipeline, oracle, human, then the others
     alphabetically (so a difference is always pipeline - oracle, as the report states it)."""
