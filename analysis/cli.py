@@ -165,8 +165,11 @@ def cmd_report(args) -> int:
     from .example import find_trials, with_synthetic_ratings
     from .report import ReportConfig, make_report
 
-    scores = find_trials(args.scores) if args.scores else []
+    skipped: list[str] = []
+    scores = find_trials(args.scores, skipped) if args.scores else []
     ratings, title, notes = args.ratings, args.title, list(args.note or [])
+    if skipped:
+        notes.append(f"Left out of --scores, holding no scored trial: {', '.join(skipped)}.")
     if args.synthetic_raters is not None:
         if args.ratings or not scores:
             raise InputError("--synthetic-raters simulates ratings for the --scores trials: give those, "

@@ -45,19 +45,28 @@ class SyntheticRatings:
     quality_offset: float = -0.3  # quality is rated a little lower than prompt match
 
 
-def find_trials(paths: list[str]) -> list[str]:
-    """Trial directories (or scores.json files) from ``paths``, expanding folders of trials."""
+def find_trials(paths: list[str], skipped: list[str] | None = None) -> list[str]:
+    """Trial directories (or scores.json files) from ``paths``, expanding folders of trials.
+
+    With ``skipped`` (a list), a folder among several that holds no scored trial (``runs/*/`` catches
+    a logs folder) is left out and named there; alone, or when nothing is left, it is an InputError."""
     out: list[str] = []
     for p in map(Path, paths):
         if p.is_file() or (p / SCORES_JSON).is_file():
             out.append(str(p))
         elif p.is_dir():
             found = sorted(str(d.parent) for d in p.glob(f"*/{SCORES_JSON}"))
+            if not found and skipped is not None and len(paths) > 1:
+                skipped.append(str(p))
+                continue
             if not found:
                 raise InputError("no scores.json in it or one level down (run `sculpt score` first)", file=str(p))
             out += found
         else:
             raise InputError("no scores.json here: no such file or directory", file=str(p))
+    if not out:
+        raise InputError("none of these folders holds a scored trial (run `sculpt score` first)",
+                         file=", ".join(map(str, paths)))
     return out
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from evaluation.metrics import METRICS
 from evaluation.plots import DPI, margins
-from pipeline.trial.ratings import QUESTION_TITLES, QUESTIONS
+from pipeline.trial.ratings import QUESTION_TITLES, QUESTIONS, SCALE
 
 from .fits import Fit, select
 
@@ -39,6 +39,12 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
+def scale_error_bars(means, stds, low: float = SCALE[0], high: float = SCALE[-1]) -> list[np.ndarray]:
+    """[below, above] error-bar lengths of mean +- std, cut so that no bar runs past the rating scale."""
+    m, sd = np.asarray(means, float), np.asarray(stds, float)
+    return [np.clip(np.minimum(sd, m - low), 0, None), np.clip(np.minimum(sd, high - m), 0, None)]
+
+
 def ratings_bars(ratings, path: str | Path, sources: list[str], title: str | None = None) -> Path:
     """Grouped bars of the mean rating per shape (x) and source (bars), one panel per question."""
     plt = _plt()
@@ -57,7 +63,8 @@ def ratings_bars(ratings, path: str | Path, sources: list[str], title: str | Non
                 v = np.asarray(v, dtype=float)
                 means.append(v.mean() if len(v) else np.nan)
                 stds.append(v.std() if len(v) else np.nan)
-            ax.bar(x + (i - (len(sources) - 1) / 2) * width, means, width, yerr=stds, capsize=3, label=source)
+            ax.bar(x + (i - (len(sources) - 1) / 2) * width, means, width, yerr=scale_error_bars(means, stds),
+                   capsize=3, label=source)
         ax.set_xticks(x, shapes, rotation=20 if len(shapes) > 6 else 0)
         ax.set_ylim(0, 6.2)
         ax.set_yticks([1, 2, 3, 4, 5])
@@ -67,7 +74,8 @@ def ratings_bars(ratings, path: str | Path, sources: list[str], title: str | Non
         ax.legend(fontsize=9, ncol=len(sources), loc="upper center")
     if title:
         fig.suptitle(title, fontsize=12)
-    fig.text(0.01, 0.005, "bars: mean of individual answers; error bars: ± population std", fontsize=8)
+    fig.text(0.01, 0.005, "bars: mean of individual answers; error bars: ± population std, cut at the 1..5 scale",
+             fontsize=8)
     margins(fig, len(questions), 1, top=0.8 if title else 0.4, bottom=0.75)
     path = Path(path)
     _save(fig, path)

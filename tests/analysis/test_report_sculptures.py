@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from PIL import Image
 
 from analysis.scores_table import missing_scores
@@ -52,3 +53,20 @@ def test_missing_scores_groups_trials_by_reason():
                                  "Geometry: not computed for 2 of 3 trials: no goal"]
     assert shape_order(["dog", "pottery", "X", "cat", "X"]) == ["X", "pottery", "dog", "cat"]
     json.dumps(s)
+
+
+def test_error_bars_stay_on_the_rating_scale():
+    from analysis.figures import scale_error_bars
+
+    below, above = scale_error_bars([4.6, 1.2, 3.0], [0.8, 0.5, 1.0])
+    assert above == pytest.approx([0.4, 0.5, 1.0]) and below == pytest.approx([0.8, 0.2, 1.0])
+
+
+def test_report_leaves_out_a_folder_without_trials_and_says_so(tmp_path, capsys):
+    roots = _trials(tmp_path)
+    (tmp_path / "logs").mkdir()
+    out = tmp_path / "report"
+    assert main(["report", "--scores", *map(str, roots), str(tmp_path / "logs"), "--out", str(out),
+                 "--bootstrap", "0", "--no-figures"]) == 0
+    assert "holding no scored trial: " + str(tmp_path / "logs") in (out / "report.md").read_text()
+    assert main(["report", "--scores", str(tmp_path / "logs"), "--out", str(tmp_path / "r2")]) == 2
