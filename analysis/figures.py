@@ -18,7 +18,7 @@ from evaluation.metrics import METRICS
 from evaluation.plots import DPI, margins
 from pipeline.trial.ratings import QUESTION_TITLES, QUESTIONS, SCALE
 
-from .fits import Fit, select
+from .fits import Fit, line_terms, select
 
 METRIC_NAMES = {m.name: m.label for m in METRICS}  # evaluation.metrics' labels
 
@@ -107,9 +107,7 @@ def trajectory_fits(steps, path: str | Path, *, metric: str, source: str, ncols:
     fits = []
     for shape, trajectories in panels.items():
         for t in trajectories:
-            fit = lines[(shape, t.template)]
-            fits.append(Fit(metric, source, shape, t.template, *((None,) * 3 if fit is None else
-                                                                   (fit.slope, fit.intercept, fit.r2)),
+            fits.append(Fit(metric, source, shape, t.template, *line_terms(lines[(shape, t.template)]),
                             n=len(t.steps)))
     return fits
 

@@ -29,10 +29,14 @@ class Fit:
     n: int
 
 
+def line_terms(fit) -> tuple[float | None, float | None, float | None]:
+    """(slope, intercept, r2) of an evaluation.fits.LineFit; all None for no line (None)."""
+    return (None, None, None) if fit is None else (fit.slope, fit.intercept, fit.r2)
+
+
 def least_squares(x, y) -> tuple[float | None, float | None, float | None]:
     """(slope, intercept, r2) of y (N,) on x (N,); all None with fewer than 2 distinct x."""
-    fit = fit_line(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-    return (None, None, None) if fit is None else (fit.slope, fit.intercept, fit.r2)
+    return line_terms(fit_line(np.asarray(x, dtype=float), np.asarray(y, dtype=float)))
 
 
 def select(steps, metric: str, source: str):

@@ -55,15 +55,21 @@ class GuardedBackend:
         return self._fallback.ask(request, log=log)
 
 
+def check_fallback(fallback: str | None, field: str = "fallback") -> str | None:
+    """``fallback`` if it is None or a name in FALLBACKS, else an InputError naming ``field``."""
+    if fallback is not None and fallback not in FALLBACKS:
+        from pipeline.common.errors import InputError
+
+        raise InputError(f"unknown fallback reasoner. Available: {', '.join(FALLBACKS)}", field=field,
+                         value=fallback)
+    return fallback
+
+
 def guarded(backend: LLMBackend, fallback: str | None = None, **fallback_options) -> LLMBackend | GuardedBackend:
     """``backend`` guarded as the module says; the rule-based reasoner needs no guard (it always answers).
 
     ``fallback``: None (fail) or a name in FALLBACKS; ``fallback_options`` go to that reasoner."""
-    from pipeline.common.errors import InputError
-
-    if fallback is not None and fallback not in FALLBACKS:
-        raise InputError(f"unknown fallback reasoner. Available: {', '.join(FALLBACKS)}", field="fallback",
-                         value=fallback)
+    check_fallback(fallback)
     if not getattr(backend, "is_llm", True):
         return backend
     if fallback is None:

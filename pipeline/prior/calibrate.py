@@ -130,21 +130,23 @@ def score_prompts(prior, prompts: list[LabelledPrompt], shown: int = 3) -> list[
     return out
 
 
+def outcome(s: Scored, threshold: float) -> str:
+    """What accepting a best template at ``threshold`` does with ``s``: 'tp' (an acceptable template),
+    'fp' (another one), 'fn' (refused, though one was acceptable) or 'tn' (refused, none was)."""
+    if s.score >= threshold:
+        return "tp" if s.template in s.acceptable else "fp"
+    return "fn" if s.acceptable else "tn"
+
+
 def counts_at(scored: list[Scored], threshold: float) -> Counts:
     """The confusion counts of accepting a best template at ``threshold``."""
     c = Counts(threshold=float(threshold))
     for s in scored:
-        accepted = s.score >= threshold
+        kind = outcome(s, threshold)
+        setattr(c, kind, getattr(c, kind) + 1)
         c.positives += bool(s.acceptable)
-        if accepted and s.template in s.acceptable:
-            c.tp += 1
-        elif accepted:
-            c.fp += 1
+        if kind == "fp":
             c.wrong.append(f"{s.prompt!r} -> {s.template} {s.score:.2f}")
-        elif s.acceptable:
-            c.fn += 1
-        else:
-            c.tn += 1
     return c
 
 
@@ -182,22 +184,14 @@ class CalibrationReport:
 
 def everyday_outcome(scored: list[Scored], threshold: float) -> tuple[dict, list[dict]]:
     """The held-out result: accepted-and-acceptable, refused, and silently wrong, with each row."""
-    rows, good, refused, wrong = [], 0, 0, 0
-    for s in scored:
-        accepted = s.score >= threshold
-        if accepted and s.template in s.acceptable:
-            outcome, good = "accepted", good + 1
-        elif accepted:
-            outcome, wrong = "wrong", wrong + 1
-        else:
-            outcome, refused = ("refused" if not s.acceptable else "refused_but_had_one"), refused + 1
-        rows.append({"prompt": s.prompt, "acceptable": list(s.acceptable) or "-", "template": s.template,
-                     "score": round(s.score, 4), "outcome": outcome,
-                     "nearest": [f"{n} {v:.2f}" for n, v in s.nearest]})
+    c = counts_at(scored, threshold)
+    names = {"tp": "accepted", "fp": "wrong", "fn": "refused_but_had_one", "tn": "refused"}
+    rows = [{"prompt": s.prompt, "acceptable": list(s.acceptable) or "-", "template": s.template,
+             "score": round(s.score, 4), "outcome": names[outcome(s, threshold)],
+             "nearest": [f"{n} {v:.2f}" for n, v in s.nearest]} for s in scored]
     n = len(scored)
-    has = sum(bool(s.acceptable) for s in scored)
-    return ({"n": n, "with_acceptable": has, "accepted_acceptable": good, "refused": refused, "wrong": wrong,
-             "accepted_share": round(good / n, 4) if n else 0.0}, rows)
+    return ({"n": n, "with_acceptable": c.positives, "accepted_acceptable": c.tp, "refused": c.fn + c.tn,
+             "wrong": c.fp, "accepted_share": round(c.tp / n, 4) if n else 0.0}, rows)
 
 
 def calibrate(prior=None, folder: Path = CALIBRATION_DIR) -> CalibrationReport:

@@ -79,12 +79,9 @@ class TrialConfig:
         if self.world_backend not in WORLDS:
             raise InputError(f"unknown clay world. Registered: {', '.join(WORLDS.names())}", field="world_backend",
                              value=self.world_backend)
-        if self.llm_fallback is not None:
-            from pipeline.llm.guard import FALLBACKS
+        from pipeline.llm.guard import check_fallback
 
-            if self.llm_fallback not in FALLBACKS:
-                raise InputError(f"unknown fallback reasoner. Available: {', '.join(FALLBACKS)}",
-                                 field="llm_fallback", value=self.llm_fallback)
+        check_fallback(self.llm_fallback, field="llm_fallback")
         if self.goal_file is not None:
             from .goal import load_goal_file
 
