@@ -132,13 +132,19 @@ def test_survey_app_needs_both_answers_before_next(db, bundle):
     assert len(open_store(db).ratings_rows()) == 2 and open_store(db).order(rater)[0] == first
 
 
-def test_survey_app_order_differs_between_raters_and_is_reproducible(db, bundle):
+def test_survey_app_order_differs_between_raters_and_is_reproducible(db, bundle, monkeypatch):
+    # fixed rater ids: two random ones give the same order of 5 items once in 120 runs
+    import survey_app.storage as storage
+
+    ids = iter(["rater-order-a", "rater-order-b"])
+    monkeypatch.setattr(storage.secrets, "token_urlsafe", lambda n=None: next(ids))
     orders = {}
     for _ in range(2):
         at = run_app()
         rater = consent(at)
         seen = [answer(at, bundle, 3, 3) for _ in bundle.items]
         orders[rater] = seen
+    assert set(orders) == {"rater-order-a", "rater-order-b"}
     (a, seq_a), (b, seq_b) = orders.items()
     assert seq_a != seq_b and sorted(seq_a) == sorted(seq_b) == sorted(it.id for it in bundle.items)
     ids = [it.id for it in bundle.items]
