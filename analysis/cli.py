@@ -24,10 +24,13 @@ def _levels(text: str | None) -> list[str] | None:
     return parts
 
 
-def _sources(text: str) -> tuple[str, ...]:
+def _sources(text: str | None) -> tuple[str, ...] | None:
+    if text is None:
+        return None
     parts = tuple(p.strip() for p in text.split(","))
-    if len(parts) != 2 or not all(parts):
-        raise InputError("expected two comma-separated sources, e.g. pipeline,oracle", field="--sources", value=text)
+    if len(parts) < 2 or not all(parts) or len(set(parts)) != len(parts):
+        raise InputError("expected two or more different comma-separated sources, e.g. pipeline,oracle",
+                         field="--sources", value=text)
     return parts
 
 
@@ -146,7 +149,11 @@ def cmd_table2(args) -> int:
     if ratings is not None and not has_groups(ratings):
         raise InputError("the ratings have no shape/source columns; give --items items.csv", file=args.ratings)
     scores = summary_rows(load_many(args.scores)) if args.scores else None
-    cfg = table2.Table2Config(sources=_sources(args.sources))
+    sources = _sources(args.sources)
+    if sources is None:
+        found = {str(x) for df in (scores, ratings) if df is not None for x in df["source"]}
+        sources = table2.default_sources(found)
+    cfg = table2.Table2Config(sources=sources)
     rows = table2.build(scores, ratings, cfg)
     if args.format == "md":
         sys.stdout.write(table2.to_markdown(rows, cfg))
@@ -177,7 +184,13 @@ def cmd_report(args) -> int:
         seed = args.seed if args.synthetic_seed is None else args.synthetic_seed
         ratings, title, more = with_synthetic_ratings(scores, args.out, args.synthetic_raters, seed, args.force, title)
         notes += more
-    cfg = ReportConfig(out=args.out, ratings=ratings, items=args.items, scores=scores,
+    design = args.design
+    if design is None and ratings and args.synthetic_raters is None:
+        from .design import design_path_for
+
+        found = design_path_for(ratings)
+        design = str(found) if found else None  # a survey export's design beside its ratings
+    cfg = ReportConfig(out=args.out, ratings=ratings, items=args.items, design=design, scores=scores,
                        title=title, sources=_sources(args.sources), level=args.level, bootstrap=args.bootstrap,
                        bootstrap_method=args.method, seed=args.seed, ci=args.ci, notes=notes,
                        force=args.force, figures=not args.no_figures)
@@ -241,7 +254,8 @@ def register(sub) -> None:
     p.add_argument("--ratings", help="ratings CSV")
     p.add_argument("--items", help="items CSV item_id, shape, source")
     p.add_argument("--scores", nargs="+", help="trial directories or scores.json files")
-    p.add_argument("--sources", default="pipeline,oracle", help="the two sources, in column order (default pipeline,oracle)")
+    p.add_argument("--sources", help="the sources, in column order (default pipeline,oracle and human when the "
+                                     "inputs hold it)")
     p.add_argument("--format", choices=["md", "tex", "csv", "json"], default="md", help="output format (default md)")
     p.set_defaults(func=cmd_table2)
 
@@ -250,6 +264,8 @@ def register(sub) -> None:
                                    "tests, figures, config.json); a failure writes nothing.")
     p.add_argument("--ratings", help="ratings CSV (omit for a scores-only report)")
     p.add_argument("--items", help="items CSV item_id, shape, source (for ratings without those columns)")
+    p.add_argument("--design", help="the survey's design CSV (rater_id, item_id, status: who was assigned what); "
+                                    "default: <ratings>.design.csv when `sculpt survey export` wrote one")
     p.add_argument("--scores", nargs="+", help="trial directories, folders of them, or scores.json files "
                                                "(omit for ratings only)")
     p.add_argument("--synthetic-raters", type=int, metavar="N",
@@ -258,7 +274,8 @@ def register(sub) -> None:
     p.add_argument("--synthetic-seed", type=int, metavar="S", help="seed of the simulated raters (default --seed)")
     p.add_argument("--out", required=True, help="report folder to create, e.g. reports/NAME")
     p.add_argument("--title", default="claysculpt evaluation report", help="report title")
-    p.add_argument("--sources", default="pipeline,oracle", help="the two sources compared, a,b (default pipeline,oracle)")
+    p.add_argument("--sources", help="the sources, in column order; Welch compares the first with each other one "
+                                     "(default pipeline,oracle, and human when the inputs hold it)")
     p.add_argument("--note", action="append", help="a line added to the methods section (repeatable)")
     p.add_argument("--force", action="store_true", help="replace an existing report folder")
     p.add_argument("--no-figures", action="store_true", help="skip the figures (tables and tests only)")

@@ -67,6 +67,41 @@ def _parse_rating(text: str) -> int | None:
     return int(m.group(1)) if m else None
 
 
+def _validated_ratings(df, path: str | Path):
+    """The ``rating`` column as int64, every row checked; the first bad row (top to bottom, and within a
+    row the columns rater_id, item_id, question, rating) raises its one-line error.
+
+    Vectorised: a per-row Python loop took 12 s on a million rows (bench/bench_analysis.py).
+    """
+    import numpy as np
+
+    parsed = df["rating"].str.extract(rf"^(?:{_RATING.pattern})\Z", expand=False)  # NaN: not digits[.0]
+    values = parsed.astype("float64")  # digits only: exact for any rating-sized integer
+    checks = [
+        ("rating-blank-rater", df["rater_id"].eq("").to_numpy()),
+        ("rating-blank-item", df["item_id"].eq("").to_numpy()),
+        ("question", ~df["question"].isin(QUESTIONS).to_numpy()),
+        ("rating-parse", values.isna().to_numpy()),
+        ("rating-range", ~values.isin([float(v) for v in SCALE]).to_numpy()),
+    ]
+    firsts = [(int(bad.nonzero()[0][0]), order) for order, (_, bad) in enumerate(checks) if bad.any()]
+    if firsts:
+        k, order = min(firsts)
+        n, kind = k + 1, checks[order][0]
+        if kind == "rating-blank-rater":
+            raise where(path, n, "rater_id", "blank rater_id")
+        if kind == "rating-blank-item":
+            raise where(path, n, "item_id", "blank item_id")
+        if kind == "question":
+            question = df["question"].iloc[k]
+            raise where(path, n, "question", f"unknown question {question!r}; valid: {', '.join(QUESTIONS)}")
+        text = df["rating"].iloc[k]
+        if kind == "rating-parse":
+            raise where(path, n, "rating", f"{text!r} is not an integer rating 1..5")
+        raise where(path, n, "rating", f"{_parse_rating(text)} is outside 1..5")
+    return values.to_numpy().astype(np.int64)
+
+
 def load_ratings(path: str | Path, *, items: str | Path | None = None):
     """Read and validate a ratings CSV; returns a pandas DataFrame with ``rating`` as int.
 
@@ -81,22 +116,7 @@ def load_ratings(path: str | Path, *, items: str | Path | None = None):
         attention |= df["attention_check"].str.lower().isin(("true", "1", "yes"))
     if len(df) == 0:
         raise where(path, "row 1", "rating", "the table has no rows")
-    ratings = []
-    for n, (rater, item, question, text) in enumerate(
-            zip(df["rater_id"], df["item_id"], df["question"], df["rating"]), start=1):
-        if rater == "":
-            raise where(path, n, "rater_id", "blank rater_id")
-        if item == "":
-            raise where(path, n, "item_id", "blank item_id")
-        if question not in QUESTIONS:
-            raise where(path, n, "question", f"unknown question {question!r}; valid: {', '.join(QUESTIONS)}")
-        value = _parse_rating(text)
-        if value is None:
-            raise where(path, n, "rating", f"{text!r} is not an integer rating 1..5")
-        if value not in SCALE:
-            raise where(path, n, "rating", f"{value} is outside 1..5")
-        ratings.append(value)
-    df["rating"] = ratings
+    df["rating"] = _validated_ratings(df, path)
     dropped = int(attention.sum())
     df = df[~attention.to_numpy()].copy()
     if len(df) == 0:
@@ -124,12 +144,13 @@ def _one_shape_and_source_per_item(df, path: str | Path) -> None:
     for col in ("shape", "source"):
         if col not in df.columns:
             continue
-        first: dict[str, str] = {}
-        for idx, item, value in zip(df.index, df["item_id"], df[col]):
-            seen = first.setdefault(item, value)
-            if value != seen:
-                raise where(path, int(idx) + 1, col, f"item {item!r} has {col} {value!r} here and {seen!r} "
-                                                     "on an earlier row")
+        first = df.groupby("item_id", sort=False)[col].transform("first")
+        bad = df[col].ne(first).to_numpy()
+        if bad.any():
+            k = int(bad.nonzero()[0][0])
+            idx, item, value, seen = df.index[k], df["item_id"].iloc[k], df[col].iloc[k], first.iloc[k]
+            raise where(path, int(idx) + 1, col, f"item {item!r} has {col} {value!r} here and {seen!r} "
+                                                 "on an earlier row")
 
 
 def load_items(path: str | Path) -> dict[str, dict[str, str]]:

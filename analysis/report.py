@@ -15,7 +15,7 @@ import base64
 import hashlib
 import shutil
 import tempfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -25,6 +25,7 @@ from pipeline.common.errors import InputError
 from pipeline.common.io import dumps, write_json
 
 from . import ratings as ratings_mod
+from . import design as design_mod
 from . import figures, multiple, scores_table, table2
 from .agreement import AlphaConfig, alpha_by_question
 from .fits import compute_fits
@@ -42,9 +43,12 @@ class ReportConfig:
     out: str  # the report folder to create (e.g. reports/NAME)
     ratings: str | None = None  # ratings CSV (DESIGN.md); None for a scores-only report
     items: str | None = None  # optional items CSV item_id,shape,source for ratings without them
+    design: str | None = None  # the survey's design CSV (who was assigned what; survey exports write it)
     scores: list[str] = field(default_factory=list)  # trial directories or scores.json files
     title: str = "claysculpt evaluation report"
-    sources: tuple[str, ...] = ("pipeline", "oracle")  # the two sources compared (Table 2 groups, Welch levels)
+    # Table 2's column groups, in order; Welch tests compare the first with each other one. None: pipeline,
+    # oracle, and human when the inputs hold recorded human trials (table2.default_sources)
+    sources: tuple[str, ...] | None = None
     level: str = "ordinal"  # Krippendorff level of measurement
     bootstrap: int = 1000  # resamples for alpha's interval; 0 skips the bootstrap
     bootstrap_method: str = "hayes-krippendorff"  # or 'units' (unit-level bootstrap)
@@ -84,9 +88,12 @@ def canonical_command(cfg: ReportConfig) -> str:
         parts += ["--ratings", cfg.ratings]
     if cfg.items:
         parts += ["--items", cfg.items]
+    if cfg.design:
+        parts += ["--design", cfg.design]
     if cfg.scores:
         parts += ["--scores", *cfg.scores]
-    parts += ["--out", cfg.out, "--title", cfg.title, "--sources", ",".join(cfg.sources), "--level", cfg.level,
+    parts += ["--out", cfg.out, "--title", cfg.title, *(["--sources", ",".join(cfg.sources)] if cfg.sources else []),
+              "--level", cfg.level,
               "--bootstrap", str(cfg.bootstrap), "--method", cfg.bootstrap_method, "--seed", str(cfg.seed),
               "--ci", str(cfg.ci)]
     for note in cfg.notes:
@@ -100,13 +107,15 @@ def check_config(cfg: ReportConfig) -> None:
     """Validate settings before anything is read or written."""
     AlphaConfig(level=cfg.level, bootstrap=cfg.bootstrap, method=cfg.bootstrap_method, seed=cfg.seed,
                 ci=cfg.ci).check()
-    if len(cfg.sources) != 2 or cfg.sources[0] == cfg.sources[1]:
-        raise InputError("give two different sources, e.g. --sources pipeline,oracle", field="--sources",
+    if cfg.sources is not None and (len(cfg.sources) < 2 or len(set(cfg.sources)) != len(cfg.sources)):
+        raise InputError("give two or more different sources, e.g. --sources pipeline,oracle", field="--sources",
                          value=",".join(cfg.sources))
     if cfg.ratings is None and not cfg.scores:
         raise InputError("nothing to report: give --ratings, --scores or both")
     if cfg.items is not None and cfg.ratings is None:
         raise InputError("--items maps the items of a ratings table; give --ratings too", field="--items")
+    if cfg.design is not None and cfg.ratings is None:
+        raise InputError("--design describes a survey's ratings; give --ratings too", field="--design")
     out = Path(cfg.out)
     if out.exists() and not cfg.force:
         raise InputError("already exists; choose another --out or pass --force to replace it", file=str(out))
@@ -120,10 +129,29 @@ def alpha_results(ratings, cfg: ReportConfig) -> dict:
                                                   method=cfg.bootstrap_method, seed=cfg.seed, ci=cfg.ci))
 
 
+def comparisons(sources) -> list[tuple[str, str]]:
+    """The source pairs the Welch tests compare: the first source against each of the others."""
+    return [(sources[0], other) for other in sources[1:]]
+
+
 def welch_results(scores_df, ratings, cfg: ReportConfig) -> tuple[dict, list[str]]:
-    """Welch tests of CLIP, LLM, H. Prompt, H. Quality between the two sources, pooled and per shape."""
+    """Welch tests of CLIP, LLM, H. Prompt, H. Quality, pooled and per shape, for each comparison.
+
+    Keys are the measure names (``"H. Prompt"``) when two sources are compared, else
+    ``"H. Prompt: pipeline − human"``; the Holm and BH adjustments run over every per-shape test.
+    """
     out, notes = {}, []
-    levels = list(cfg.sources)
+    pairs = comparisons(cfg.sources)
+    for a, b in pairs:
+        for name, result in _welch_pair(scores_df, ratings, cfg, [a, b], notes).items():
+            out[name if len(pairs) == 1 else f"{name}: {a} − {b}"] = result
+    from .multiple import adjust_welch_family
+
+    return adjust_welch_family(out), notes
+
+
+def _welch_pair(scores_df, ratings, cfg: ReportConfig, levels: list[str], notes: list[str]) -> dict:
+    out = {}
     for name, kind, key in MEASURES:
         if kind == "scores":
             df, value = scores_df, key
@@ -135,14 +163,13 @@ def welch_results(scores_df, ratings, cfg: ReportConfig) -> tuple[dict, list[str
         present = set(df["source"].astype(str))
         missing = [lv for lv in levels if lv not in present]
         if missing:
-            notes.append(f"Welch test of {name} not computed: no data for source(s) {', '.join(missing)}.")
+            notes.append(f"Welch test of {name} ({levels[0]} − {levels[1]}) not computed: no data for source(s) "
+                         f"{', '.join(missing)}.")
             continue
         df = df[df["source"].astype(str).isin(levels)]
         out[name] = welch_table(df, value=value, between="source", by="shape", levels=levels, ci=cfg.ci,
                                 path=name)
-    from .multiple import adjust_welch_family
-
-    return adjust_welch_family(out), notes
+    return out
 
 
 # --- presentation ------------------------------------------------------------------------------------
@@ -216,11 +243,12 @@ def _html(title: str, created_at: str, command: str, notes: list[str], sections:
                                                   notes=notes, sections=sections)
 
 
-def _methods(cfg: ReportConfig, alpha_res: dict, have_groups: bool) -> list[str]:
+def _methods(cfg: ReportConfig, alpha_res: dict, have_groups: bool, design=None) -> list[str]:
     items = [
         f"Inputs: ratings {cfg.ratings or 'none'}" + (f" with items {cfg.items}" if cfg.items else "")
         + f"; {len(cfg.scores)} scores path(s).",
-        f"Compared sources: a = '{cfg.sources[0]}', b = '{cfg.sources[1]}'; differences are a − b.",
+        f"Sources: {', '.join(cfg.sources)}; the Welch tests compare a = '{cfg.sources[0]}' with b = "
+        f"{' and with '.join(repr(b) for _, b in comparisons(cfg.sources))}; differences are a − b.",
         "Table 2: mean ± population standard deviation (ddof=0, as the paper's table reads). CLIP and LLM: one "
         "value per trial (scores.json summary.clip, summary.llm); H. Prompt and H. Quality: one value per answer.",
         f"Welch's unequal-variance t-test (two-sided), Welch–Satterthwaite df, {cfg.ci:.0%} CI of the mean "
@@ -244,6 +272,8 @@ def _methods(cfg: ReportConfig, alpha_res: dict, have_groups: bool) -> list[str]
                  "out, as in evaluation.fits.")
     if not have_groups and cfg.ratings:
         items.append("The ratings table has no shape/source columns and no --items mapping was given.")
+    if design is not None:
+        items.append(f"{design.sentence()} (from {cfg.design}; counts in design.json)")
     items += list(cfg.notes)
     return items
 
@@ -251,13 +281,24 @@ def _methods(cfg: ReportConfig, alpha_res: dict, have_groups: bool) -> list[str]
 def make_report(cfg: ReportConfig, command: str | None = None) -> Path:
     """Build the report folder ``cfg.out``; returns its path. Bad input raises InputError, writing nothing."""
     check_config(cfg)
+    command_given = command is not None
     command = command or canonical_command(cfg)
     ratings = ratings_mod.load_ratings(cfg.ratings, items=cfg.items) if cfg.ratings else None
     scores = scores_table.load_many(cfg.scores) if cfg.scores else []
     scores_df = scores_table.summary_rows(scores) if scores else None
+    if cfg.sources is None:  # the default groups, with the human oracle when the inputs hold it
+        found = set() if scores_df is None else set(scores_df["source"].astype(str))
+        if ratings is not None and "source" in ratings.columns:
+            found |= set(ratings["source"].astype(str))
+        cfg = replace(cfg, sources=table2.default_sources(found))
+        command = command if command_given else canonical_command(cfg)
     steps = scores_table.step_rows(scores) if scores else None
     have_groups = ratings is not None and ratings_mod.has_groups(ratings)
     grouped = ratings if have_groups else None
+    design = None
+    if cfg.design:
+        design = design_mod.summarise(design_mod.load_design(cfg.design), ratings, design_path=cfg.design,
+                                      ratings_path=cfg.ratings)
 
     notes: list[str] = []
     if ratings is None:
@@ -302,7 +343,9 @@ def make_report(cfg: ReportConfig, command: str | None = None) -> Path:
                     "there are several."], "tables": [], "bullets": [],
                     "figures": [_figure(grid, "Final sculptures", "Final iso view of each trial, shape x source.")]})
         sections.append({"id": "methods", "title": "Methods and settings", "text": [],
-                         "tables": [], "figures": [], "bullets": _methods(cfg, alpha_res, have_groups)})
+                         "tables": [], "figures": [], "bullets": _methods(cfg, alpha_res, have_groups, design)})
+        if design is not None:
+            write_json(tmp / "design.json", {"design": cfg.design, **design.to_dict()})
         versions = report_versions()
         sections.append({"id": "versions", "title": "Package versions", "text": [], "tables": [
             {"title": None, "header": ["Package", "Version"], "body": [[k, v] for k, v in versions.items()]}],
@@ -311,6 +354,7 @@ def make_report(cfg: ReportConfig, command: str | None = None) -> Path:
         (tmp / "report.html").write_text(_html(cfg.title, created_at, command, notes, sections))
         inputs = {"ratings": None if not cfg.ratings else {"path": cfg.ratings, "sha256": _sha256(cfg.ratings)},
                   "items": None if not cfg.items else {"path": cfg.items, "sha256": _sha256(cfg.items)},
+                  "design": None if not cfg.design else {"path": cfg.design, "sha256": _sha256(cfg.design)},
                   "scores": [{"path": s["_file"], "trial": s["trial"], "sha256": _sha256(s["_file"])} for s in scores]}
         write_json(tmp / "config.json", {"command": command, "config": asdict(cfg), "inputs": inputs,
                                          "versions": versions, "created_at": created_at, "notes": notes})
@@ -375,7 +419,7 @@ def _write_parts(tmp: Path, cfg: ReportConfig, t2cfg, t2rows, welch_res, alpha_r
         head, body = _welch_grid(welch_res)
         (tmp / "welch.md").write_text(table2.grid_markdown(head, body))
         sections.append({"id": "welch", "title": "Welch's t-tests between sources", "text": [
-            f"a = '{cfg.sources[0]}', b = '{cfg.sources[1]}'; pooled over all shapes and per shape. "
+            f"a = '{cfg.sources[0]}', b = {' or '.join(repr(b) for _, b in comparisons(cfg.sources))}; pooled over all shapes and per shape. "
             f"p Holm (family-wise) and p BH (Benjamini-Hochberg, false discovery rate) adjust the raw p over "
             f"{next(iter(welch_res.values()))['multiple_comparisons']['tests']} tests: {multiple.FAMILY}; the "
             "pooled rows are not adjusted. Also in welch.json and welch.md."], "tables": [{"title": None, "header": head, "body": body}],

@@ -5,7 +5,8 @@ CLIP and LLM come from the scores rows (one value per trial: ``summary.clip``, `
 H. Prompt and H. Quality from the ratings (one value per answer, question ``prompt``/``quality``).
 The standard deviation is the population one (ddof=0): the paper's values read that way
 (e.g. LLM ratings 2, 2, 3 give 2.33 +- 0.47, where ddof=1 would give 0.58). 'all shapes' pools
-every trial or answer of the source. A cell with no data is empty (shown as an en dash).
+every trial or answer of the source. A cell with no data is empty (shown as an en dash); every other
+cell shows its n, and a cell of one value shows no spread (a single value has none).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def _stats(values, ddof: int) -> dict:
     v = v[np.isfinite(v)]
     if len(v) == 0:
         return {"mean": None, "std": None, "n": 0}
-    std = float(v.std(ddof=ddof)) if len(v) > ddof else None
+    std = float(v.std(ddof=ddof)) if len(v) >= 2 else None  # one value has no spread: not '± 0.00'
     return {"mean": float(v.mean()), "std": std, "n": int(len(v))}
 
 
@@ -88,16 +89,28 @@ def _select(df, shape: str, source: str):
     return df[mask]
 
 
+DEFAULT_SOURCES = ("pipeline", "oracle")
+SOURCES_WHEN_PRESENT = ("human",)  # recorded human trials join the table whenever the inputs have them
+
+
+def default_sources(present) -> tuple[str, ...]:
+    """The column groups when none are named: the full pipeline, the simulated oracle, and the human
+    oracle when ``present`` (the sources found in the inputs) holds it."""
+    present = {str(s) for s in present}
+    return DEFAULT_SOURCES + tuple(s for s in SOURCES_WHEN_PRESENT if s in present)
+
+
 def source_label(cfg: Table2Config, source: str) -> str:
     """The column-group title of ``source``."""
     return _label(source, cfg.labels)
 
 
-def _cell(c: dict, key: str, pm: str) -> str:
+def _cell(c: dict, key: str, pm: str, n_fmt: str = " (n={n})") -> str:
     if c["mean"] is None:
         return "–"
     d = DIGITS[key]
-    return f"{c['mean']:.{d}f}" if c["std"] is None else f"{c['mean']:.{d}f}{pm}{c['std']:.{d}f}"
+    body = f"{c['mean']:.{d}f}" if c["std"] is None else f"{c['mean']:.{d}f}{pm}{c['std']:.{d}f}"
+    return body + n_fmt.format(n=c["n"])
 
 
 def to_csv(rows: list[dict], path, config: Table2Config | None = None) -> None:
@@ -125,7 +138,7 @@ def to_csv(rows: list[dict], path, config: Table2Config | None = None) -> None:
 
 
 def to_grid(rows: list[dict], config: Table2Config | None = None, pm: str = " ± ") -> tuple[list[str], list[list[str]]]:
-    """(header, body) of display strings: mean ± std per source and measure."""
+    """(header, body) of display strings: mean ± std (n) per source and measure."""
     cfg = config or Table2Config()
     head = ["Shape"] + [f"{source_label(cfg, s)}: {name}" for s in cfg.sources for _, name in COLUMNS]
     body = [[r["shape"]] + [_cell(r[s][k], k, pm) for s in cfg.sources for k, _ in COLUMNS] for r in rows]
@@ -158,12 +171,16 @@ def _tex(text: str) -> str:
     return "".join(_TEX.get(ch, ch) for ch in text)
 
 
+TEX_N = " {{\\scriptsize ($n$={n})}}"  # a cell's n, small, after mean $\\pm$ std
+
+
 def to_latex(rows: list[dict], config: Table2Config | None = None, caption: str | None = None) -> str:
     """A booktabs table like the paper's Table 2 (needs \\usepackage{booktabs})."""
     cfg = config or Table2Config()
     k = len(COLUMNS)
-    caption = caption or ("Full pipeline evaluations: mean $\\pm$ population std (ddof=0). CLIP is a cosine "
-                          "similarity; the human evaluations (H.) and LLM ratings are between 1 and 5.")
+    caption = caption or ("Full pipeline evaluations: mean $\\pm$ population std (ddof=0) and the number of "
+                          "values $n$ per cell. CLIP is a cosine similarity; the human evaluations (H.) and LLM "
+                          "ratings are between 1 and 5.")
     out = ["\\begin{table*}[t]", "\\centering", f"\\caption{{{caption}}}\\label{{tab:pipeline_eval}}",
            "\\begin{tabular}{l" + "r" * (k * len(cfg.sources)) + "}", "\\toprule"]
     groups = " & ".join(f"\\multicolumn{{{k}}}{{c}}{{\\textbf{{{_tex(source_label(cfg, s))}}}}}" for s in cfg.sources)
@@ -175,8 +192,8 @@ def to_latex(rows: list[dict], config: Table2Config | None = None, caption: str 
     for r in rows:
         if r["shape"] == ALL:
             out.append("\\midrule")
-        cells = " & ".join(_cell(r[s][key], key, " $\\pm$ ").replace("–", "--") for s in cfg.sources
-                           for key, _ in COLUMNS)
+        cells = " & ".join(_cell(r[s][key], key, " $\\pm$ ", TEX_N).replace("–", "--")
+                           for s in cfg.sources for key, _ in COLUMNS)
         out.append(f"\\textbf{{{_tex(r['shape'])}}} & {cells} \\\\")
     out += ["\\bottomrule", "\\end{tabular}", "\\end{table*}"]
     return "\n".join(out) + "\n"

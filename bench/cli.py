@@ -22,6 +22,7 @@ BENCHMARKS = {
     "trial": "bench.bench_trial",
     "shapes": "bench.bench_shapes",
     "prompts": "bench.bench_prompts",
+    "analysis": "bench.bench_analysis",
 }
 
 

@@ -123,3 +123,30 @@ def test_scores_table_cli(tmp_path):
     assert len(df) == 4 and df["pointclip"].isna().all()
     assert df.loc[0, "clip"] == pytest.approx(known["clip"][("X", "pipeline")][0])
     assert json.loads((tmp_path / "tables" / "scores.config.json").read_text())["rows"] == 4
+
+
+def test_human_trials_are_a_third_column_group_and_compared_by_default(tmp_path):
+    from report_inputs import scores_json
+
+    trials, ratings, _ = make_inputs(tmp_path)
+    for si, shape in enumerate(SHAPES):
+        for k in range(2):
+            d = tmp_path / "trials" / f"human-{shape}-{k}"
+            d.mkdir(parents=True)
+            (d / "scores.json").write_text(json.dumps(scores_json(d.name, shape, "human", 50 + si * 2 + k,
+                                                                  0.32 + 0.01 * k, 4 + k % 2)))
+            trials.append(str(d))
+    out = tmp_path / "report"
+    assert main(["report", "--ratings", str(ratings), "--scores", *trials, "--out", str(out), "--bootstrap", "0",
+                 "--no-figures"]) == 0
+    header = (out / "table2.md").read_text().splitlines()[0]
+    assert header.index("Full pipeline: CLIP") < header.index("Oracle (simulated): CLIP") < header.index(
+        "Human oracle: CLIP")
+    welch = json.loads((out / "welch.json").read_text())
+    assert {"CLIP: pipeline − oracle", "CLIP: pipeline − human", "H. Prompt: pipeline − oracle"} <= set(welch)
+    assert welch["CLIP: pipeline − human"]["pooled"]["b"] == "human"
+    # the ratings have no human items: that comparison is named as not computed
+    assert "Welch test of H. Prompt (pipeline − human) not computed" in (out / "report.md").read_text()
+    config = json.loads((out / "config.json").read_text())
+    assert config["config"]["sources"] == ["pipeline", "oracle", "human"]
+    assert "--sources pipeline,oracle,human" in config["command"]

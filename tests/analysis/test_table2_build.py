@@ -42,7 +42,7 @@ def test_known_means_and_population_std(data):
     assert x["oracle"]["prompt"] == {"mean": 4.5, "std": 0.5, "n": 2}
     assert x["oracle"]["quality"] == {"mean": None, "std": None, "n": 0}
     line = rows[1]
-    assert line["pipeline"]["clip"] == {"mean": 0.25, "std": 0.0, "n": 1}  # NaN CLIP dropped
+    assert line["pipeline"]["clip"] == {"mean": 0.25, "std": None, "n": 1}  # NaN dropped; one value: no spread
     assert line["pipeline"]["quality"]["mean"] == 3
     assert line["oracle"]["clip"]["n"] == 0
     allr = rows[2]
@@ -56,11 +56,12 @@ def test_formats(data, tmp_path):
     scores, ratings = data
     rows = table2.build(scores, ratings)
     md = table2.to_markdown(rows)
-    assert "| **X** | 0.280 ± 0.008 | 2.33 ± 0.47 | 1.50 ± 0.50 | – |" in md
+    assert "| **X** | 0.280 ± 0.008 (n=3) | 2.33 ± 0.47 (n=3) | 1.50 ± 0.50 (n=2) | – |" in md
+    assert "| **line** | 0.250 (n=1) | 4.00 ± 0.00 (n=2) |" in md  # one value: no '± 0.000'
     assert "Oracle (simulated): H. Prompt" in md and "Human" not in md  # DESIGN.md: the oracle is simulated
     tex = table2.to_latex(rows)
     assert "\\toprule" in tex and "\\bottomrule" in tex and "\\cmidrule(lr){2-5}\\cmidrule(lr){6-9}" in tex
-    assert "0.280 $\\pm$ 0.008" in tex and "\\textbf{all shapes}" in tex
+    assert "0.280 $\\pm$ 0.008 {\\scriptsize ($n$=3)}" in tex and "\\textbf{all shapes}" in tex
     assert tex.count("\\midrule") == 2  # below the header, above 'all shapes'
     table2.to_csv(rows, tmp_path / "t.csv")
     df = pd.read_csv(tmp_path / "t.csv")
@@ -91,3 +92,17 @@ def test_table2_cli(tmp_path, capsys, data):
     assert rows[0]["oracle"]["prompt"]["mean"] == 4.5
     assert main(["stats", "table2", "--ratings", str(path), "--format", "csv"]) == 0
     assert capsys.readouterr().out.startswith("shape,pipeline_clip_mean")
+
+
+def test_human_trials_join_the_table_by_default(data):
+    from analysis.table2 import default_sources
+
+    assert default_sources({"pipeline", "oracle"}) == ("pipeline", "oracle")
+    assert default_sources({"pipeline", "human", "mine"}) == ("pipeline", "oracle", "human")
+    scores, ratings = data
+    scores = pd.concat([scores, pd.DataFrame({"trial": ["h1"], "shape": ["X"], "source": ["human"], "clip": [0.33],
+                                              "llm": [5]})], ignore_index=True)
+    cfg = table2.Table2Config(sources=default_sources(set(scores["source"])))
+    rows = table2.build(scores, ratings, cfg)
+    assert "Human oracle: CLIP" in table2.to_markdown(rows, cfg).splitlines()[0]
+    assert rows[0]["human"]["clip"] == {"mean": 0.33, "std": None, "n": 1}
