@@ -38,10 +38,12 @@ class AlphaConfig:
         return self
 
 
-def alpha_by_question(ratings, cfg: AlphaConfig, questions=QUESTIONS) -> dict:
+def alpha_by_question(ratings, cfg: AlphaConfig, questions=QUESTIONS, *, every_method: bool = False) -> dict:
     """{question: {"alpha", "level", "value_domain", counts..., "bootstrap": {...}|None}} for those present.
 
-    ``ratings`` is a validated ratings DataFrame; units are items, raters are rater_id.
+    ``ratings`` is a validated ratings DataFrame; units are items, raters are rater_id. ``bootstrap``
+    is the interval of ``cfg.method``; with ``every_method`` ``bootstraps`` holds one per method
+    ({method: {...}}, the same seed and resamples), for reading the intervals side by side.
     """
     cfg.check()
     out = {}
@@ -55,9 +57,17 @@ def alpha_by_question(ratings, cfg: AlphaConfig, questions=QUESTIONS) -> dict:
         if not np.isfinite(a):
             res["note"] = "alpha is undefined: fewer than 2 pairable values or no variation in the ratings"
         elif cfg.bootstrap > 0:
-            kw = {"resamples": cfg.bootstrap, "seed": cfg.seed, "ci": cfg.ci}
-            if cfg.method == "hayes-krippendorff":
-                kw["n_raters"] = res["n_raters"]
-            res["bootstrap"] = boot_mod.bootstrap(rel.matrix, cfg.level, method=cfg.method, **kw).to_dict()
+            methods = boot_mod.METHODS if every_method else (cfg.method,)
+            runs = {m: _interval(rel.matrix, cfg, m, res["n_raters"]) for m in methods}
+            res["bootstrap"] = runs[cfg.method]
+            if every_method:
+                res["bootstraps"] = runs
         out[q] = res
     return out
+
+
+def _interval(matrix, cfg: AlphaConfig, method: str, n_raters: int) -> dict:
+    kw = {"resamples": cfg.bootstrap, "seed": cfg.seed, "ci": cfg.ci}
+    if method == "hayes-krippendorff":
+        kw["n_raters"] = n_raters
+    return boot_mod.bootstrap(matrix, cfg.level, method=method, **kw).to_dict()

@@ -126,7 +126,8 @@ def check_config(cfg: ReportConfig) -> None:
 def alpha_results(ratings, cfg: ReportConfig) -> dict:
     """alpha per question with the report's settings (see agreement.alpha_by_question)."""
     return alpha_by_question(ratings, AlphaConfig(level=cfg.level, bootstrap=cfg.bootstrap,
-                                                  method=cfg.bootstrap_method, seed=cfg.seed, ci=cfg.ci))
+                                                  method=cfg.bootstrap_method, seed=cfg.seed, ci=cfg.ci),
+                             every_method=True)
 
 
 def comparisons(sources) -> list[tuple[str, str]]:
@@ -172,7 +173,65 @@ def _welch_pair(scores_df, ratings, cfg: ReportConfig, levels: list[str], notes:
     return out
 
 
+def repeated_results(ratings, cfg: ReportConfig) -> dict:
+    """Rater-paired tests and the mixed model (analysis.repeated) for each comparison with ratings of both."""
+    from pipeline.trial.ratings import QUESTIONS
+
+    from .repeated import repeated_measures
+
+    pairs = comparisons(cfg.sources)
+    present = set(ratings["source"].astype(str))
+    out = {}
+    for a, b in pairs:
+        if a in present and b in present:
+            for q, res in repeated_measures(ratings, a, b, QUESTIONS).items():
+                out[q if len(pairs) == 1 else f"{q}: {a} − {b}"] = res
+    return out
+
+
 # --- presentation ------------------------------------------------------------------------------------
+
+def _repeated_section(results: dict) -> dict:
+    from pipeline.trial.ratings import QUESTION_LABELS
+
+    head = ["Question", "Shape", "Raters", "Unpaired", "mean diff (a − b)", "sd", "paired t", "df", "p t",
+            "p t Holm", "Wilcoxon W", "p W", "p W Holm", "Note"]
+    body = []
+    mixed_head = ["Question", "a − b", "SE", "95% CI", "z", "p", "var rater", "var item", "var residual",
+                  "Answers", "Raters", "Items", "Note"]
+    mixed = []
+    for key, res in results.items():
+        q = key.split(":")[0]
+        label = QUESTION_LABELS.get(q, q) + key[len(q):]
+        pr = res["paired"]
+        for shape, r in [("all shapes", pr["pooled"])] + list(pr["by_shape"].items()):
+            body.append([label, shape, str(r["n_raters"]), str(r["raters_without_pair"]), _fmt(r["mean_diff"]),
+                         _fmt(r["sd_diff"]), _fmt(r["t"], 2), "–" if r["df"] is None else str(r["df"]),
+                         _fmt_p(r["p_t"]), _fmt_p(r.get("p_t_holm")), _fmt(r["wilcoxon_w"], 1),
+                         _fmt_p(r["p_wilcoxon"]), _fmt_p(r.get("p_wilcoxon_holm")), r["note"] or ""])
+        m = res["mixed"]
+        ci = "–" if m["ci_low"] is None else f"[{m['ci_low']:.3f}, {m['ci_high']:.3f}]"
+        note = m["note"] or ("; ".join(m["warnings"]) if m["warnings"] else "")
+        if m["converged"] is False:
+            note = ("did not converge; " + note).strip("; ")
+        mixed.append([label, _fmt(m["estimate"]), _fmt(m["se"]), ci, _fmt(m["z"], 2), _fmt_p(m["p"]),
+                      _fmt(m["var_rater"]), _fmt(m["var_item"]), _fmt(m["var_residual"]), str(m["n_answers"]),
+                      str(m["n_raters"]), str(m["n_items"]), note])
+    first = next(iter(results.values()))["paired"]
+    return {"id": "repeated", "title": "Rater-aware comparisons (beyond the paper)", "text": [
+        f"a = '{first['a']}', b = '{first['b']}'. Every rater rates items of both sources, so their answers are "
+        "repeated measures, which the Welch tests above ignore. Paired by rater: each rater's mean rating of a's "
+        "items minus their mean of b's, tested with a paired t-test (assumes normal differences) and a Wilcoxon "
+        "signed-rank test (assumes symmetric differences; zero differences dropped) over the raters who rated "
+        "both; Holm adjusts over the shapes of one question. Mixed model: statsmodels MixedLM, REML, rating ~ 1 + "
+        "[source = a], crossed random intercepts for rater and item; the estimate is a − b on the 1..5 scale with "
+        "rater leniency and item differences taken out. It treats ratings as interval data with normal residuals "
+        "(an ordinal mixed model is the stricter alternative). Also in repeated.json."],
+        "tables": [{"title": "Paired by rater", "header": head, "body": body},
+                   {"title": "Linear mixed model, all shapes", "header": mixed_head, "body": mixed}],
+        "figures": [], "bullets": []}
+
+
 
 def _welch_grid(results: dict) -> tuple[list[str], list[list[str]]]:
     head = ["Measure", "Shape", "a", "n a", "mean a ± sd", "b", "n b", "mean b ± sd", "diff (a − b)",
@@ -191,19 +250,40 @@ def _welch_grid(results: dict) -> tuple[list[str], list[list[str]]]:
 
 
 def _alpha_grid(results: dict) -> tuple[list[str], list[list[str]]]:
-    head = ["Question", "Level", "alpha", "CI", "Bootstrap", "Raters", "Units", "Pairable values"]
+    """alpha per question with both bootstrap intervals side by side (the chosen method's first)."""
+    methods = _alpha_methods(results)
+    head = ["Question", "Level", "alpha", *[f"CI {BOOT_NAMES.get(m, m)}" for m in methods], "Resamples", "Raters",
+            "Units", "Pairable values"]
     body = []
     for q, r in results.items():
-        b = r["bootstrap"]
-        if b and b["low"] is not None:
-            ci = f"[{b['low']:.3f}, {b['high']:.3f}] ({b['ci']:.0%})"
-            how = f"{b['method']}, {b['resamples']} resamples" + (
-                f", M = {b['draws_per_resample']}" if b.get("draws_per_resample") else "")
-        else:
-            ci, how = "–", "not run"
-        body.append([q, r["level"], _fmt(r["alpha"]), ci, how, str(r["n_raters"]), str(r["n_units"]),
+        runs = r.get("bootstraps") or ({r["bootstrap"]["method"]: r["bootstrap"]} if r["bootstrap"] else {})
+        cis, resamples = [], "not run"
+        for m in methods:
+            b = runs.get(m)
+            if b and b["low"] is not None:
+                cis.append(f"[{b['low']:.3f}, {b['high']:.3f}] ({b['ci']:.0%})")
+                resamples = str(b["resamples"]) + (f", M = {b['draws_per_resample']}" if b.get("draws_per_resample")
+                                                   else "")
+            else:
+                cis.append("–")
+        body.append([q, r["level"], _fmt(r["alpha"]), *cis, resamples, str(r["n_raters"]), str(r["n_units"]),
                      str(r["n_pairable_values"])])
     return head, body
+
+
+BOOT_NAMES = {"hayes-krippendorff": "Hayes–Krippendorff", "units": "unit resampling"}
+ALPHA_INTERVALS = ("Two intervals: Hayes & Krippendorff (2007) resample pairs of pairable values from the observed "
+                   "coincidence matrix, holding the expected disagreement fixed, so they reflect the sampling of "
+                   "values within these items; unit resampling redraws whole items, so it also reflects which items "
+                   "were rated, and is wider when items differ in how much raters agree on them.")
+
+
+def _alpha_methods(results: dict) -> list[str]:
+    first = next(iter(results.values()), None)
+    if not first or not first.get("bootstrap"):
+        return []
+    chosen = first["bootstrap"]["method"]
+    return [chosen] + [m for m in (first.get("bootstraps") or {}) if m != chosen]
 
 
 def _fits_grid(fits) -> tuple[list[str], list[list[str]]]:
@@ -259,14 +339,11 @@ def _methods(cfg: ReportConfig, alpha_res: dict, have_groups: bool, design=None)
         "given explicitly, units = items, raters = rater_id, missing answers allowed; computed per question.",
     ]
     if cfg.bootstrap > 0 and alpha_res:
-        if cfg.bootstrap_method == "hayes-krippendorff":
-            items.append(f"Alpha interval: Hayes & Krippendorff (2007) bootstrap, {cfg.bootstrap} resamples of "
-                         "M = min(25 Q, n..(m−1)/2) coincidence-matrix pairs each (Q non-zero cells, m raters), "
-                         f"D_e held at its observed value, seed {cfg.seed}, {cfg.ci:.0%} interval from KALPHA's "
-                         "order statistics.")
-        else:
-            items.append(f"Alpha interval: unit-level bootstrap (items resampled with replacement), "
-                         f"{cfg.bootstrap} resamples, seed {cfg.seed}, {cfg.ci:.0%} percentile interval.")
+        items.append(f"Alpha intervals ({cfg.bootstrap} resamples each, seed {cfg.seed}, {cfg.ci:.0%}; the "
+                     f"'{cfg.bootstrap_method}' one first and in alpha.json's 'bootstrap'): Hayes & Krippendorff "
+                     "(2007), M = min(25 Q, n..(m−1)/2) coincidence-matrix pairs per resample (Q non-zero cells, m "
+                     "raters), D_e held at its observed value, interval from KALPHA's order statistics; and unit "
+                     "resampling, items drawn with replacement, percentile interval.")
     items.append("Trajectory fits: least squares of score on step over the numbered steps of every trial of a "
                  "shape and source, per prompt template (unfilled); the 'final' entry repeats the last state and is left "
                  "out, as in evaluation.fits.")
@@ -328,13 +405,15 @@ def make_report(cfg: ReportConfig, command: str | None = None) -> Path:
     welch_res, welch_notes = welch_results(scores_df, grouped, cfg)
     notes += welch_notes
     alpha_res = alpha_results(ratings, cfg) if ratings is not None else {}
+    repeated_res = repeated_results(grouped, cfg) if grouped is not None else {}
     created_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
 
     out = Path(cfg.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".partial"))
     try:
-        sections = _write_parts(tmp, cfg, t2cfg, t2rows, welch_res, alpha_res, grouped, steps, scores_df)
+        sections = _write_parts(tmp, cfg, t2cfg, t2rows, welch_res, alpha_res, grouped, steps, scores_df,
+                                repeated_res)
         if scores and cfg.figures:
             grid = figures.sculpture_grid(scores, tmp / "figures" / "sculptures.png", list(cfg.sources))
             if grid is not None:
@@ -396,7 +475,7 @@ def _figure(path: Path, title: str, caption: str) -> dict:
 
 
 def _write_parts(tmp: Path, cfg: ReportConfig, t2cfg, t2rows, welch_res, alpha_res, grouped, steps,
-                 scores_df) -> list[dict]:
+                 scores_df, repeated_res=None) -> list[dict]:
     sections: list[dict] = []
     fig_dir = tmp / "figures"
     fig_dir.mkdir()
@@ -424,11 +503,15 @@ def _write_parts(tmp: Path, cfg: ReportConfig, t2cfg, t2rows, welch_res, alpha_r
             f"{next(iter(welch_res.values()))['multiple_comparisons']['tests']} tests: {multiple.FAMILY}; the "
             "pooled rows are not adjusted. Also in welch.json and welch.md."], "tables": [{"title": None, "header": head, "body": body}],
             "figures": [], "bullets": []})
+    if repeated_res:
+        (tmp / "repeated.json").write_text(dumps(repeated_res, indent=2) + "\n")
+        sections.append(_repeated_section(repeated_res))
     if alpha_res:
         (tmp / "alpha.json").write_text(dumps(alpha_res, indent=2) + "\n")
         head, body = _alpha_grid(alpha_res)
         sections.append({"id": "alpha", "title": "Inter-rater agreement: Krippendorff's alpha", "text": [
-            "Per question, units = items. 0 is agreement at chance level, 1 perfect agreement. Also in alpha.json."],
+            "Per question, units = items. 0 is agreement at chance level, 1 perfect agreement. Also in alpha.json.",
+            *([ALPHA_INTERVALS] if len(_alpha_methods(alpha_res)) > 1 else [])],
             "tables": [{"title": None, "header": head, "body": body}], "figures": [], "bullets": []})
     figs = []
     if grouped is not None and cfg.figures:
