@@ -169,7 +169,7 @@ def cmd_table2(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .example import find_trials, with_synthetic_ratings
+    from .synthetic import find_trials, with_synthetic_ratings
     from .report import ReportConfig, make_report
 
     skipped: list[str] = []

@@ -1,20 +1,15 @@
-"""Make an example report from scored trial directories plus a ratings CSV.
+"""Simulated raters for a report made before any survey: ``sculpt report --scores runs/ --synthetic-raters 25``.
 
-    sculpt report --scores runs/ --synthetic-raters 25 --out reports/example    (the sculpt way)
-    .venv/bin/python -m analysis.example runs/ --ratings ratings.csv --out reports/example
-
-TRIALS are trial directories holding scores.json (from ``sculpt score``), or folders above them
-(every ``*/scores.json`` one level down is taken). Without a ratings table, ``--synthetic-raters N``
-makes a ratings table of N simulated raters for those trials, seeded, written beside the report
-as ``<out>-synthetic-ratings.csv``; the report's title and methods then say the ratings are
-synthetic, so they are never mistaken for a survey. The report itself is ``sculpt report``'s.
+``--scores`` takes trial directories holding scores.json (from ``sculpt score``), or folders above
+them (every ``*/scores.json`` one level down is taken, see :func:`find_trials`). The ratings of N
+simulated raters for those trials are seeded and written beside the report as
+``<out>-synthetic-ratings.csv``; the report's title and methods then say the ratings are synthetic,
+so they are never mistaken for a survey.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +18,6 @@ import numpy as np
 from pipeline.common.errors import InputError
 from pipeline.common.seeding import make_rng
 
-from .report import ReportConfig, make_report
 from .scores_table import SCORES_JSON, load_many
 
 
@@ -106,44 +100,6 @@ def with_synthetic_ratings(trials: list[str], out: str | Path, raters: int, seed
     if out.exists() and not force:
         raise InputError("already exists; choose another --out or pass --force", file=str(out))
     ratings = str(synthetic_ratings(load_many(trials), out.with_name(f"{out.name}-synthetic-ratings.csv"), cfg))
-    note = (f"SYNTHETIC RATINGS: the human ratings are simulated by analysis.example ({cfg}), "
+    note = (f"SYNTHETIC RATINGS: the human ratings are simulated by analysis.synthetic ({cfg}), "
             f"written to {ratings}; they are not survey results and say nothing about the method.")
     return ratings, f"{title} [SYNTHETIC RATINGS]", [note]
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m analysis.example", description=__doc__.split("\n\n")[0])
-    ap.add_argument("trials", nargs="+", help="trial directories with scores.json, or folders of them")
-    ap.add_argument("--ratings", help="ratings CSV (e.g. from `sculpt survey export`)")
-    ap.add_argument("--items", help="items CSV item_id,shape,source for ratings without them")
-    ap.add_argument("--synthetic-raters", type=int, metavar="N",
-                    help="no survey yet: simulate N raters (the report is then labelled SYNTHETIC)")
-    ap.add_argument("--out", default="reports/example", help="report folder (default reports/example)")
-    ap.add_argument("--title", default="claysculpt example report")
-    ap.add_argument("--sources", default="pipeline,oracle")
-    ap.add_argument("--bootstrap", type=int, default=2000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--force", action="store_true", help="replace an existing report folder")
-    ap.add_argument("--no-figures", action="store_true", help="skip the figures")
-    args = ap.parse_args(argv)
-    try:
-        if args.ratings and args.synthetic_raters:
-            raise InputError("give --ratings or --synthetic-raters, not both")
-        trials = find_trials(args.trials)
-        title, notes, ratings = args.title, [], args.ratings
-        if args.synthetic_raters:
-            ratings, title, notes = with_synthetic_ratings(trials, args.out, args.synthetic_raters, args.seed,
-                                                           args.force, title)
-        sources = tuple(s.strip() for s in args.sources.split(","))
-        out = make_report(ReportConfig(out=args.out, ratings=ratings, items=args.items, scores=trials, title=title,
-                                       sources=sources, bootstrap=args.bootstrap, seed=args.seed, notes=notes,
-                                       force=args.force, figures=not args.no_figures))
-    except InputError as e:
-        print(f"analysis.example: error: {e}", file=sys.stderr)
-        return 2
-    print(f"report written to {out} (open {out / 'report.html'})", file=sys.stderr)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
