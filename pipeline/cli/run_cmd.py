@@ -202,7 +202,10 @@ def _trials(args: argparse.Namespace) -> int:
     cfg = BatchConfig(trials=specs, trial=trial_config_from_args(args), executor=args.executor, workers=workers,
                       trials_per_worker=args.trials_per_worker, address=args.address)
     t = cfg.trial
-    if any(s.source == "pipeline" for s in cfg.trials):  # before any world runs
+    from pipeline.runner.sculptors import traits
+
+    cfg.validate()  # every trial's config (an unknown source names the sculptors) before anything runs
+    if any(traits(s.source).uses_llm for s in cfg.trials):  # before any world runs
         from pipeline.llm import preflight
 
         preflight(t.llm, **t.llm_options)

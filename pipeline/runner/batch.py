@@ -31,7 +31,6 @@ from pipeline.trial.lock import TrialBusy
 
 from .config import TrialConfig
 
-SOURCES = ("pipeline", "oracle")
 SUMMARY_COLUMNS = ("trial", "prompt", "source", "seed", "status", "reason", "seconds")
 
 
@@ -53,12 +52,6 @@ class TrialSpec:
     def name(self) -> str:
         """The trial's folder name inside the batch: '<slug(prompt)>-<source>-s<seed>'."""
         return f"{slug(self.prompt)}-{self.source}-s{self.seed}"
-
-
-# a source's trials read only its own fields of the template: the others keep TrialConfig's defaults, so
-# a trial's config is the same whatever the other source of its batch was given
-PIPELINE_ONLY = ("llm", "llm_options", "llm_fallback", "action_model", "grasps")
-ORACLE_ONLY = ("oracle_candidates", "oracle_presses", "oracle_min_gain")
 
 
 @dataclass
@@ -86,11 +79,14 @@ class BatchConfig:
 
     def trial_config(self, spec: TrialSpec) -> TrialConfig:
         """The TrialConfig of one trial of the batch: the template with the spec's prompt, seed and
-        source, and the other source's fields at their defaults."""
+        source, and the fields other sculptors own at their defaults (sculptors.SculptorTraits), so a
+        trial's config is the same whatever the other sources of its batch were given."""
+        from .sculptors import SCULPTORS, unused_fields
+
         default = TrialConfig()
-        other = ORACLE_ONLY if spec.source == "pipeline" else PIPELINE_ONLY
         own = {"world": dict(self.trial.world), "llm_options": dict(self.trial.llm_options)}  # not shared
-        own.update({name: getattr(default, name) for name in other})
+        if spec.source in SCULPTORS:  # an unknown source is refused by validate()
+            own.update({name: getattr(default, name) for name in unused_fields(spec.source)})
         return replace(self.trial, prompt=spec.prompt, seed=int(spec.seed), source=spec.source, **own)
 
     def validate(self) -> "BatchConfig":
@@ -105,9 +101,7 @@ class BatchConfig:
                              value=self.trials_per_worker)
         names: dict[str, TrialSpec] = {}
         for spec in self.trials:
-            if spec.source not in SOURCES:
-                raise InputError(f"source must be one of {', '.join(SOURCES)}", field="source", value=spec.source)
-            self.trial_config(spec).validate()
+            self.trial_config(spec).validate()  # an unknown source: InputError naming the sculptors
             other = names.setdefault(spec.name, spec)
             if other != spec:
                 raise InputError(f"prompts {other.prompt!r} and {spec.prompt!r} give the same trial folder "
@@ -155,8 +149,11 @@ def _spec_from_row(row: dict, where: str) -> TrialSpec:
         raise InputError("seed must be an integer", file=where, field="seed", value=seed) from None
     source = row.get("source") or "pipeline"
     source = source.strip() if isinstance(source, str) else source
-    if source not in SOURCES:
-        raise InputError(f"source must be one of {', '.join(SOURCES)}", file=where, field="source", value=source)
+    from .sculptors import SCULPTORS
+
+    if source not in SCULPTORS:
+        raise InputError(f"source must be one of {', '.join(SCULPTORS.names())}", file=where, field="source",
+                         value=source)
     return TrialSpec(prompt.strip(), seed, source)
 
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 GRASP_SOURCES = ("model", "rule", "model_or_rule")  # TrialConfig.grasps
-# fields a source never reads: a stored trial that differs only in them is the same trial
-UNUSED_BY = {"oracle": ("grasps", "llm_fallback"), "pipeline": ("oracle_candidates", "oracle_presses", "oracle_min_gain")}
 
 
 @dataclass
@@ -57,7 +55,10 @@ class TrialConfig:
         given = json.loads(dumps(asdict(self)))
         # a field added after the trial was written counts as its default (the behaviour it ran with)
         stored = {**json.loads(dumps(asdict(type(self)()))), **stored}
-        unused = set(UNUSED_BY.get(self.source, ()))  # a field this source never reads changes nothing
+        from .sculptors import SCULPTORS, unused_fields
+
+        # a field this source's sculptor never reads changes nothing
+        unused = unused_fields(self.source) if self.source in SCULPTORS else set()
         return sorted(k for k in (set(stored) | set(given)) - unused if stored.get(k) != given.get(k))
 
     def validate(self) -> "TrialConfig":
@@ -97,14 +98,7 @@ class TrialConfig:
             raise InputError("grasps must be 'model' (the action model), 'rule' (pipeline.subgoal.grasp_rule) or "
                              "'model_or_rule' (the rule where the check rejects the model's)",
                              field="grasps", value=self.grasps)
-        if self.source == "pipeline" and self.max_refine_steps > 0 and self.grasps != "rule" and not self.action_model:
-            raise InputError("the pipeline needs an action-model checkpoint for its refinement grasps "
-                             "(--action-model PATH from `sculpt train actions`), or --max-refine-steps 0",
-                             field="action_model")
-        if self.source == "pipeline" and self.max_refine_steps > 0 and self.grasps != "rule":
-            from pathlib import Path
+        from .sculptors import traits
 
-            if not Path(self.action_model).is_file():
-                raise InputError("the action-model checkpoint does not exist", field="action_model",
-                                 value=self.action_model)
+        traits(self.source).check(self)  # what only this sculptor reads (the pipeline: its action model)
         return self

@@ -22,7 +22,7 @@ from pipeline.llm.guard import BackendUnavailable
 from pipeline.trial import TrialWriter, layout
 
 from .config import TrialConfig
-from .sculptors import SCULPTORS
+from .sculptors import SCULPTORS, traits
 from .stages import Decision, TrialFailed, coarse_stage, make_world, refine_stage  # noqa: F401
 from .steps import Timings
 
@@ -73,7 +73,7 @@ def run_trial(cfg: TrialConfig, out: str | Path, *, resume: bool = False,
     out = Path(out)
     if resume and (out / layout.TRIAL_JSON).is_file() and read_json(out / layout.TRIAL_JSON).get("status") == "done":
         return read_json(out / layout.TRIAL_JSON)  # nothing left to do; a finished trial is never rewritten
-    if cfg.source == "pipeline":  # no key, no server, no model file: exit 2 before any world runs
+    if traits(cfg.source).uses_llm:  # no key, no server, no model file: exit 2 before any world runs
         from pipeline.llm import preflight
 
         preflight(cfg.llm, **cfg.llm_options)
@@ -86,9 +86,9 @@ def run_trial(cfg: TrialConfig, out: str | Path, *, resume: bool = False,
 
 
 def needs_template(cfg: TrialConfig) -> bool:
-    """Whether the trial plans from the shape prior alone: the oracle without a goal file of its own, and
-    the pipeline with the rule-based reasoner (an LLM plans the prompt itself, or asks the prior later)."""
-    return (cfg.source == "oracle" and not cfg.goal_file) or (cfg.source == "pipeline" and cfg.llm == "rule")
+    """Whether the trial plans from the shape prior alone (its sculptor's traits say when: the oracle
+    without a goal file of its own, the pipeline with the rule-based reasoner)."""
+    return bool(traits(cfg.source).plans_from_prior(cfg))
 
 
 def _run_locked(cfg: TrialConfig, out: Path, resume: bool, on_step) -> dict:

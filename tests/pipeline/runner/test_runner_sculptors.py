@@ -106,3 +106,37 @@ def test_no_sculptor_module_imports_the_trial_runner_even_inside_a_function(modu
         elif isinstance(node, ast.Import) and any(a.name == "pipeline.runner.trial" for a in node.names):
             upward.append(f"line {node.lineno}: import pipeline.runner.trial")
     assert not upward, f"{path.name} imports the trial runner: {upward}"
+
+
+def test_sculptor_traits_are_the_one_table_of_who_reads_what(monkeypatch):
+    from pipeline.runner.batch import BatchConfig, TrialSpec
+    from pipeline.runner.sculptors import SculptorTraits, register_sculptor, traits, unused_fields
+    from pipeline.runner.trial import needs_template
+
+    assert "oracle_presses" in unused_fields("pipeline") and "llm" in unused_fields("oracle")
+    assert traits("pipeline").uses_llm and not traits("oracle").uses_llm
+    monkeypatch.setattr(SCULPTORS, "_items", dict(SCULPTORS._items))
+
+    @register_sculptor("toy", SculptorTraits(own_fields=("step_px",), plans_from_prior=lambda cfg: True))
+    def toy(cfg, writer, timings, on_step=None):
+        return None
+
+    assert "step_px" in unused_fields("pipeline") and "step_px" not in unused_fields("toy")
+    assert needs_template(TrialConfig(prompt="line", source="toy"))
+    template = TrialConfig(step_px=128, oracle_presses=3, llm="openai")
+    batch = BatchConfig(trials=[TrialSpec("line", 0, "toy"), TrialSpec("line", 0, "oracle")], trial=template)
+    toy_cfg, oracle_cfg = (batch.trial_config(s) for s in batch.trials)
+    assert toy_cfg.step_px == 128 and toy_cfg.llm == TrialConfig().llm and toy_cfg.oracle_presses == 8
+    assert oracle_cfg.step_px == TrialConfig().step_px and oracle_cfg.oracle_presses == 3
+
+
+def test_a_stored_oracle_trial_that_differs_only_in_pipeline_fields_is_the_same_trial():
+    import json
+    from dataclasses import asdict
+
+    # as trial.json holds it (JSON: tuples are lists)
+    stored = json.loads(json.dumps(asdict(TrialConfig(prompt="line", source="oracle", llm="openai",
+                                                      action_model="m.pt"))))
+    assert TrialConfig(prompt="line", source="oracle").differences(stored) == []
+    assert TrialConfig(prompt="line", source="pipeline").differences({**stored, "source": "pipeline"}) == \
+        ["action_model", "llm"]
