@@ -2,10 +2,10 @@
 
 - ``ratings_bars``: mean human rating per shape and source, one panel per question, error bars
   +- population std (as Table 2).
-- ``trajectory_fits``: the paper's CLIP-fit figure: score vs step, a panel per shape, one colour
-  per prompt template (one legend below), each with its least-squares line over the numbered steps
-  (the ``final`` entry repeats the last state and is not drawn; a trajectory with only ``final`` is
-  a star).
+- ``trajectory_fits``: the paper's CLIP-fit figure: score vs step, a panel per shape, a line and a
+  colour per source (a marker per prompt template), each its least-squares line over the numbered
+  steps (the ``final`` entry repeats the last state and is not drawn; a trajectory with only
+  ``final`` is a star); the same drawing as `sculpt plot clip-fits` (evaluation.plots.draw_series).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from evaluation.metrics import METRICS
 from evaluation.plots import DPI, margins
 from pipeline.trial.ratings import QUESTION_TITLES, QUESTIONS, SCALE
 
-from .fits import Fit, line_terms, select
+from .fits import series
 
 METRIC_NAMES = {m.name: m.label for m in METRICS}  # evaluation.metrics' labels
 
@@ -82,34 +82,16 @@ def ratings_bars(ratings, path: str | Path, sources: list[str], title: str | Non
     return path
 
 
-def trajectory_fits(steps, path: str | Path, *, metric: str, source: str, ncols: int = 4) -> list[Fit]:
-    """Scatter of ``metric`` score vs step per shape (panels) and template (colours) for one source,
-    with least-squares lines and one shared legend (evaluation.plots.draw_trajectories); saves a PNG
-    at ``path`` and returns the fits."""
-    from evaluation.plots import Trajectory, draw_trajectories
+def trajectory_fits(steps, path: str | Path, *, metric: str, ncols: int = 4) -> list[dict]:
+    """Score vs step of ``metric``: a panel per shape, a least-squares line and a colour per source (a
+    marker per template where there are several), each line's slope and R² in its panel's legend
+    (evaluation.plots.draw_series, as `sculpt plot clip-fits` draws it); saves a PNG at ``path`` and
+    returns one record per line."""
+    from evaluation.plots import draw_series
 
-    sub = select(steps, metric, source)
-    shapes = list(dict.fromkeys(sub["shape"].astype(str)))
-    templates = list(dict.fromkeys(sub["template"].astype(str)))
-    panels: dict[str, list[Trajectory]] = {}
-    for shape in shapes:
-        panels[shape] = []
-        for template in templates:
-            d = sub[(sub["shape"].astype(str) == shape) & (sub["template"].astype(str) == template)]
-            if d.empty:
-                continue
-            numbered, final = d[~d["is_final"].astype(bool)], d[d["is_final"].astype(bool)]
-            panels[shape].append(Trajectory(template, numbered["step"].tolist(), numbered["score"].tolist(),
-                                            final["step"].tolist(), final["score"].tolist()))
     name = METRIC_NAMES.get(metric, metric)
-    lines = draw_trajectories(panels, [path], label=name, title=f"{name} score vs step, source '{source}'",
-                              legend_title="prompt template (slopes and R² in the fits table)", ncols=ncols)
-    fits = []
-    for shape, trajectories in panels.items():
-        for t in trajectories:
-            fits.append(Fit(metric, source, shape, t.template, *line_terms(lines[(shape, t.template)]),
-                            n=len(t.steps)))
-    return fits
+    return draw_series(series(steps, metric), [path], metric=metric, label=name,
+                       title=f"{name} score vs step, a line per source", ncols=ncols)
 
 
 def _final_view(trial_dir: Path) -> Path | None:

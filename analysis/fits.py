@@ -1,9 +1,10 @@
 """Score-vs-step least-squares lines from the scores.json trajectories (the paper's CLIP-fit figure).
 
 Per source, shape and prompt template, the numbered steps of every trial of that shape are
-pooled and a line score = slope * step + intercept is fitted by evaluation.fits.fit_line (the one fit
-of the project: R^2 the squared Pearson correlation, None when the score is constant). The 'final'
-entry repeats the last state and is not fitted.
+pooled (evaluation.fits.series_from_rows: sources are never pooled together) and a line score =
+slope * step + intercept is fitted by evaluation.fits.fit_line (the one fit of the project: R^2 the
+squared Pearson correlation, None when the score is constant). The 'final' entry repeats the last
+state and is not fitted.
 """
 
 from __future__ import annotations
@@ -39,25 +40,24 @@ def least_squares(x, y) -> tuple[float | None, float | None, float | None]:
     return line_terms(fit_line(np.asarray(x, dtype=float), np.asarray(y, dtype=float)))
 
 
-def select(steps, metric: str, source: str):
-    """The step rows of one metric and source."""
-    return steps[(steps["metric"] == metric) & (steps["source"].astype(str) == source)]
+def series(steps, metric: str) -> list:
+    """evaluation.fits.Series of one metric's step rows: one per (source, shape, template), the numbered
+    steps of every trial pooled, 'final'-only points kept apart; the paper's shape order first."""
+    from evaluation.fits import series_from_rows
+
+    if steps is None or steps.empty:
+        return []
+    return series_from_rows(steps[steps["metric"] == metric].to_dict("records"))
 
 
 def compute_fits(steps) -> list[Fit]:
-    """Every (metric, source, shape, template) line of the step rows (scores_table.step_rows)."""
+    """Every (metric, source, shape, template) line of the step rows (scores_table.step_rows), through
+    evaluation.fits's Series: the same lines `sculpt plot clip-fits` draws."""
     out: list[Fit] = []
     if steps is None or steps.empty:
         return out
     for metric in dict.fromkeys(steps["metric"]):
-        for source in dict.fromkeys(steps.loc[steps["metric"] == metric, "source"].astype(str)):
-            sub = select(steps, metric, source)
-            for shape in dict.fromkeys(sub["shape"].astype(str)):
-                for template in dict.fromkeys(sub["template"].astype(str)):
-                    d = sub[(sub["shape"].astype(str) == shape) & (sub["template"].astype(str) == template)
-                            & ~sub["is_final"].astype(bool)]
-                    if d.empty:
-                        continue
-                    out.append(Fit(metric, source, shape, template, *least_squares(d["step"], d["score"]),
-                                   n=int(len(d))))
+        for s in series(steps, metric):
+            if s.steps:
+                out.append(Fit(metric, s.source, s.shape, s.template, *line_terms(s.fit()), n=len(s.steps)))
     return out

@@ -520,13 +520,13 @@ def _write_parts(tmp: Path, cfg: ReportConfig, t2cfg, t2rows, welch_res, alpha_r
                             "Mean human rating per shape and source; error bars ± population std."))
     all_fits = compute_fits(steps)
     if cfg.figures and all_fits:
-        for metric, source in dict.fromkeys((f.metric, f.source) for f in all_fits):
-            p = fig_dir / f"fits_{metric}_{source}.png"
-            figures.trajectory_fits(steps, p, metric=metric, source=source)
+        for metric in dict.fromkeys(f.metric for f in all_fits):
+            p = fig_dir / f"fits_{metric}.png"
+            figures.trajectory_fits(steps, p, metric=metric)
             name = figures.METRIC_NAMES.get(metric, metric)
-            figs.append(_figure(p, f"{name} trajectory fits, {source}",
-                                f"{name} score vs step per shape and prompt template for source '{source}', "
-                                "with least-squares lines."))
+            figs.append(_figure(p, f"{name} trajectory fits",
+                                f"{name} score vs step per shape, a least-squares line and a colour per source "
+                                "(a marker per prompt template); slopes and R² in the legends and in fits.csv."))
     if all_fits:
         import csv
 

@@ -37,12 +37,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     plot = sub.add_parser("plot", help="plots of scores")
     psub = plot.add_subparsers(dest="plot_kind", metavar="KIND")
     psub.required = True
-    f = psub.add_parser("clip-fits", help="score-vs-step scatter with lines of best fit, per shape and template")
+    f = psub.add_parser("clip-fits", help="score-vs-step scatter with lines of best fit: a panel per shape, "
+                                          "a line and colour per source (and per template)",
+                        description="Pools every given trial's numbered steps per source, shape and template "
+                                    "and fits a least-squares line to each (evaluation.fits); sources are "
+                                    "never pooled together.")
     f.add_argument("trials", nargs="+", metavar="TRIAL", help="scored trial directories (or scores.json files)")
-    f.add_argument("--out", required=True, help="output folder (PNG, PDF and a JSON of the fits)")
+    f.add_argument("--out", required=True, help="output folder (PNG, PDF, and a JSON and CSV of the fits)")
     f.add_argument("--metric", default="clip", choices=TRAJECTORY_METRICS,
                    help="a metric scored at every step (evaluation.metrics)")
     f.add_argument("--template", action="append", default=None, help="only this template (repeatable)")
+    f.add_argument("--source", action="append", default=None,
+                   help="only trials of this source, e.g. pipeline, oracle, human (repeatable)")
     f.set_defaults(func=_plot_fits)
 
 
@@ -85,7 +91,8 @@ def _fmt(v) -> str:
 def _plot_fits(args: argparse.Namespace) -> int:
     from .plots import load_scores, plot_fits
 
-    paths = plot_fits(load_scores(args.trials), args.out, metric=args.metric, templates=args.template)
+    paths = plot_fits(load_scores(args.trials), args.out, metric=args.metric, templates=args.template,
+                      sources=args.source)
     for p in paths:
         print(p)
     return 0

@@ -72,14 +72,16 @@ register_metric(Metric("pointclip", "PointCLIP-v2", "cosine", 3, "higher", -1.0,
                        description="PointCLIP-v2 cosine similarity of the clay's projected depth maps and the prompt"))
 register_metric(Metric("llm", "LLM", "1-5 rating", 2, "higher", 1.0, 5.0, integer=True,
                        description="the LLM's 1-5 rating of the final clusters against the prompt"))
-register_metric(Metric("cd", "Chamfer", "m", 4, "lower", 0.0, None,
-                       description="symmetric Chamfer distance of the final clay to the goal"))
-register_metric(Metric("emd", "EMD", "m", 4, "lower", 0.0, None,
-                       description="earth mover's distance of the final clay to the goal"))
-register_metric(Metric("hd", "Hausdorff", "m", 4, "lower", 0.0, None,
-                       description="Hausdorff distance of the final clay to the goal"))
-register_metric(Metric("iou", "IoU", "fraction", 3, "higher", 0.0, 1.0,
-                       description="voxel IoU of the final clay and the goal"))
+_GOAL = ("the trial's planned goal (its goal.ply, or for older trials the smooth goal of plan.json's prior; "
+         "scores.json's geometry.goal says which)")
+register_metric(Metric("cd", "Chamfer to planned goal", "m", 4, "lower", 0.0, None,
+                       description=f"symmetric Chamfer distance of the final clay to {_GOAL}"))
+register_metric(Metric("emd", "EMD to planned goal", "m", 4, "lower", 0.0, None,
+                       description=f"earth mover's distance of the final clay to {_GOAL}"))
+register_metric(Metric("hd", "Hausdorff to planned goal", "m", 4, "lower", 0.0, None,
+                       description=f"Hausdorff distance of the final clay to {_GOAL}"))
+register_metric(Metric("iou", "IoU with planned goal", "fraction", 3, "higher", 0.0, 1.0,
+                       description=f"voxel IoU of the final clay and {_GOAL}"))
 
 
 def records_of(scores: list[dict]) -> dict[str, Metric]:

@@ -23,7 +23,7 @@ def test_report_end_to_end(tmp_path, capsys):
     assert rc == 0
     for name in ("table2.csv", "table2.md", "table2.tex", "welch.json", "welch.md", "alpha.json", "scores.csv",
                  "fits.csv", "report.md", "report.html", "config.json", "figures/ratings.png",
-                 "figures/fits_clip_pipeline.png", "figures/fits_clip_oracle.png", "figures/fits_pointclip_oracle.png"):
+                 "figures/fits_clip.png", "figures/fits_pointclip.png"):
         assert (out / name).is_file(), name
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no temporary folder left
 

@@ -42,3 +42,19 @@ def test_final_only_and_unavailable_metrics():
     rows = step_rows([s])
     assert len(rows) == 1 and rows.iloc[0]["is_final"] and rows.iloc[0]["step"] == 0
     assert compute_fits(rows) == []
+
+
+def test_fits_keep_sources_apart_and_the_report_figure_has_a_line_per_source(tmp_path):
+    from analysis.figures import trajectory_fits
+
+    scores = [scores_json(f"p{k}", "X", "pipeline", k, 0.3, 3, n_steps=5, slope=0.004) for k in range(2)]
+    scores += [scores_json(f"o{k}", "X", "oracle", 10 + k, 0.3, 3, n_steps=5, slope=-0.002) for k in range(2)]
+    rows = step_rows(scores)
+    fits = {(f.metric, f.source, f.template): f for f in compute_fits(rows)}
+    assert fits[("clip", "pipeline", TEMPLATES[0])].slope == pytest.approx(0.004, abs=5e-4)
+    assert fits[("clip", "oracle", TEMPLATES[0])].slope == pytest.approx(-0.002, abs=5e-4)
+    drawn = trajectory_fits(rows, tmp_path / "fits.png", metric="clip")
+    assert (tmp_path / "fits.png").is_file()
+    assert {(r["source"], r["template"]) for r in drawn} == {(s, t) for s in ("pipeline", "oracle") for t in TEMPLATES}
+    by = {(r["source"], r["template"]): r for r in drawn}
+    assert by[("pipeline", TEMPLATES[0])]["slope"] == pytest.approx(fits[("clip", "pipeline", TEMPLATES[0])].slope)
