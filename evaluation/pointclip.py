@@ -1,22 +1,42 @@
 """PointCLIP-v2 scores: a point cloud's realistic projection to depth maps, then CLIP.
 
-The projection follows PointCLIP-v2 (Zhu et al. 2023), in plain torch (CPU or GPU, no CUDA-only code):
+This is PointCLIP-v2's zero-shot code (Zhu et al. 2023; github.com/yangyangyang127/PointCLIP_V2 at
+commit 0b5aee8eca534593a6e4a5b249e9468474f16d4c, ``zeroshot_cls/``), rewritten in plain torch (CPU or
+GPU, no torch_scatter). "mv_utils_zs.py:N" and "zeroshot.py:N" below are lines of
+``zeroshot_cls/trainers/`` at that commit. With the default :class:`ProjectionConfig`, :func:`project`
+reproduces ``Realistic_Projection().get_img`` (channel 0) to float rounding; the stored reference maps in
+``tests/evaluation/data/pointclip_reference/`` check it.
 
-1. normalise: centre the cloud on its bounding-box centre, scale its farthest point to radius
-   ``obj_ratio`` (so a translated or scaled cloud projects the same);
-2. rotate into each of the views (camera frame: u right, v up, w away from the camera);
-3. voxelise into a (depth_bins, R, R) grid per view, each voxel holding the nearness of its nearest
-   point, ``depth_bias + (1 - depth_bias) * (1 - w01)`` with w01 in [0, 1] the normalised depth;
-4. densify: max-pool the grid over (1, densify, densify) voxels, filling gaps between points;
-5. smooth: a Gaussian (smooth_z, smooth_xy, smooth_xy) convolution;
-6. squeeze: the maximum nearness along the view axis (the minimum depth), giving (R, R) maps scaled
-   to a maximum of 1; with ``invert`` the background is white as in PointCLIP-v2's images.
+For each cloud and each of the 10 views (:data:`VIEW_ANGLES`, mv_utils_zs.py:139-164):
 
-Scoring resizes the maps to the CLIP input (bilinear), repeats them to 3 channels, applies CLIP's
-normalisation and encodes them with CLIP's image tower. A cloud's score for a text is the weighted
-mean over views of the per-view cosine similarities: sum_v w_v cos(f_v, t) / sum_v w_v.
+1. frame: the reference's clouds are ModelNet40's, y up; DESIGN.md's world is z up, so with
+   ``up_axis="z"`` a cloud is first turned into that frame, (x, y, z) -> (x, z, -y) (exact; the view
+   with azimuth 0 then looks from -y);
+2. rotate: ``p @ R1 @ R2 - t`` with R1 the view's Euler rotation, R2 its 20 (side) or 12 (top, bottom)
+   degree tilt "to reveal more surface" and t = (-0.5, -0.5, -1.5) (mv_utils_zs.py:193-207);
+3. normalise per view: centre on the rotated cloud's bounding-box centre, divide by its largest box
+   extent and double (so the longest side spans [-1, 1]), then scale x and y by ``obj_ratio``
+   (mv_utils_zs.py:106-111);
+4. voxelise into a (depth_bins, R, R) grid: x, y -> ceil((c + 1) / 2 * R) clipped to 1..R-2, depth
+   z -> ((z + 1) / 2 + depth_bias) / (1 + depth_bias) * (depth_bins - 2), its ceiling the bin; each
+   voxel holds the largest depth value of its points, empty voxels ``background``; image rows follow
+   the rotated x, columns y (mv_utils_zs.py:113-130);
+5. densify: a (densify_z, densify, densify) max-pool with padding (0, densify_pad, densify_pad), stride
+   1: the maps come out R + 2 * densify_pad - densify + 1 = 110 pixels wide (mv_utils_zs.py:25-27, 36);
+6. smooth: a (smooth_z, smooth_xy, smooth_xy) Gaussian convolution (sigma ``smooth_sigma`` in the
+   image plane, ``smooth_sigma_z`` in depth), zero padding that keeps the size (mv_utils_zs.py:28-33, 37);
+7. squeeze: the maximum over depth (the nearest surface: the camera looks along -z), divided by each
+   map's maximum, then ``1 - map``: white background, dark near surfaces (mv_utils_zs.py:38-40).
 
-World frame of DESIGN.md: +z up, so the side views show height as image rows.
+Scoring (zeroshot.py): the maps are resized to CLIP's input (bilinear, ``align_corners=True``), repeated
+to 3 channels and given to CLIP's image tower *without* CLIP's mean/std normalisation (zeroshot.py:73-86;
+``PointClipConfig.clip_normalise`` turns it on). Per-view image features and each prompt's text
+feature are L2-normalised. The reference's logit is ``100 * concat_v(w_v f_v) . concat_v(t) /
+|concat_v(t)|`` = ``100 / sqrt(V) * sum_v w_v cos(f_v, t)`` (zeroshot.py:17-21, 55-56, 88-99), see
+:meth:`PointClipScorer.logits`; the score written to scores.json is the same sum on the cosine scale,
+the weighted mean ``sum_v w_v cos(f_v, t) / sum_v w_v`` (a positive multiple of the logit, so it ranks
+prompts and clouds the same way). One prompt is one sentence, encoded once and used for every view; a
+template is filled with the shape's name before encoding (evaluation/templates.py).
 """
 
 from __future__ import annotations
@@ -29,57 +49,101 @@ import numpy as np
 
 from pipeline.common.errors import InputError
 
-# (azimuth, elevation) of the camera in degrees, as PointCLIP-v2's 10 views: four around the
-# object, four diagonal (two azimuths, above and below), then top and bottom.
-VIEW_DIRECTIONS: tuple[tuple[float, float], ...] = (
-    (0.0, 0.0), (90.0, 0.0), (180.0, 0.0), (270.0, 0.0),
-    (225.0, -45.0), (225.0, 45.0), (315.0, -45.0), (315.0, 45.0),
-    (0.0, 90.0), (0.0, -90.0),
+# Euler angles (x, y, z) in radians of the reference's 10 views, then of each view's tilt
+# (mv_utils_zs.py:139-164, `_views[:, 0]` and `_views_bias[:, 0]`). In the reference's y-up frame the
+# cameras sit at azimuth 45, 135, 225, 315, 0, 90, 180, 270 degrees and elevation 20, then at elevation
+# -78 (below) and +78 (above).
+VIEW_ANGLES: tuple[tuple[float, float, float], ...] = (
+    (1 * math.pi / 4, 0.0, math.pi / 2), (3 * math.pi / 4, 0.0, math.pi / 2),
+    (5 * math.pi / 4, 0.0, math.pi / 2), (7 * math.pi / 4, 0.0, math.pi / 2),
+    (0 * math.pi / 2, 0.0, math.pi / 2), (1 * math.pi / 2, 0.0, math.pi / 2),
+    (2 * math.pi / 2, 0.0, math.pi / 2), (3 * math.pi / 2, 0.0, math.pi / 2),
+    (0.0, -math.pi / 2, math.pi / 2), (0.0, math.pi / 2, math.pi / 2),
 )
+VIEW_TILTS: tuple[tuple[float, float, float], ...] = ((0.0, math.pi / 9, 0.0),) * 8 + ((0.0, math.pi / 15, 0.0),) * 2
+VIEW_TRANSLATION = (-0.5, -0.5, -1.5)  # mv_utils_zs.py:6 (TRANS) and 140-149; cancelled by step 3
+
+# The reference's searched view weights (trainers/best_param.py:7-10, 17-20), keyed by data set and
+# CLIP backbone. The default is ModelNet40 with ViT-B/32, the project's default CLIP (ViT-B-32, openai).
+REFERENCE_VIEW_WEIGHTS: dict[str, tuple[float, ...]] = {
+    "modelnet40_rn50": (0.75, 0.75, 0.75, 0.75, 0.25, 0.5, 1.0, 1.0, 0.25, 0.25),
+    "modelnet40_rn101": (0.75, 0.75, 0.75, 0.25, 0.5, 1.0, 0.75, 0.25, 0.25, 0.25),
+    "modelnet40_vit_b16": (0.75, 0.75, 0.75, 0.25, 0.75, 1.0, 0.25, 1.0, 0.75, 0.25),
+    "modelnet40_vit_b32": (0.75, 0.75, 0.75, 0.75, 0.25, 0.5, 0.5, 0.75, 0.5, 0.5),
+    "scanobjectnn_rn50": (0.75, 0.75, 0.75, 1.0, 1.0, 1.0, 1.0, 1.0, 0.25, 0.25),
+    "scanobjectnn_rn101": (0.50, 0.50, 0.50, 0.75, 0.50, 1.00, 1.00, 0.75, 0.25, 0.25),
+    "scanobjectnn_vit_b16": (0.75, 0.75, 0.75, 0.5, 0.5, 1.0, 0.75, 1.0, 0.25, 0.25),
+    "scanobjectnn_vit_b32": (0.75, 0.75, 0.75, 0.5, 0.75, 0.75, 0.5, 1.0, 0.5, 0.75),
+}
+DEFAULT_VIEW_WEIGHTS = "modelnet40_vit_b32"
+LOGIT_SCALE = 100.0  # zeroshot.py:99
+UP_AXES = ("z", "y")
 
 
 @dataclass
 class ProjectionConfig:
-    """PointCLIP-v2's realistic projection (defaults are the paper code's)."""
+    """PointCLIP-v2's realistic projection; the defaults are the reference's ``params`` (mv_utils_zs.py:9-12)."""
 
-    views: int = 10  # how many of VIEW_DIRECTIONS to use, in order (1..10)
-    resolution: int = 112  # R, side of each depth map in pixels before resizing to CLIP's input
-    depth_bins: int = 8  # voxels along the view axis
-    obj_ratio: float = 0.8  # radius of the normalised cloud, as a fraction of the half map
-    depth_bias: float = 0.2  # nearness of the farthest surface (background is 0)
-    densify: int = 5  # odd max-pool kernel in the image plane, voxels (1: off)
-    densify_z: int = 1  # odd max-pool kernel along the view axis, voxels
-    smooth_xy: int = 3  # odd Gaussian kernel in the image plane, voxels (1: off)
-    smooth_z: int = 1  # odd Gaussian kernel along the view axis, voxels
-    smooth_sigma: float = 1.0  # Gaussian sigma, voxels
-    invert: bool = True  # white background, dark near surfaces, as PointCLIP-v2's images
+    views: int = 10  # how many of the 10 views to use, in order (1..10); the reference uses all 10
+    resolution: int = 112  # R, the grid's side in voxels ('resolution'); maps are R + 2*densify_pad - densify + 1
+    depth_bins: int = 8  # voxels along the view axis ('depth'); depths fill bins 1..depth_bins-2
+    obj_ratio: float = 0.8  # image-plane scale of the normalised cloud ('obj_ratio')
+    depth_bias: float = 0.2  # offset of the depth value before quantising ('depth_bias')
+    background: float = 0.0  # value of empty voxels ('bg_clr')
+    densify: int = 7  # odd max-pool kernel in the image plane ('maxpoolxy'; 1: off)
+    densify_pad: int = 2  # its padding ('maxpoolpadxy'), 0..densify//2; 2 < 7//2 crops 2 pixels
+    densify_z: int = 1  # odd max-pool kernel along depth ('maxpoolz', padding 'maxpoolpadz' = densify_z//2 = 0)
+    smooth_xy: int = 3  # odd Gaussian kernel in the image plane ('convxy', padding 'convpadxy' = smooth_xy//2)
+    smooth_z: int = 1  # odd Gaussian kernel along depth ('convz', padding 'convpadz' = smooth_z//2)
+    smooth_sigma: float = 3.0  # Gaussian sigma in the image plane, voxels ('convsigmaxy')
+    smooth_sigma_z: float = 1.0  # Gaussian sigma along depth, voxels ('convsigmaz')
+    invert: bool = True  # 1 - map: white background, dark near surfaces (mv_utils_zs.py:40)
+    up_axis: str = "z"  # the clouds' up axis: "z" (DESIGN.md's world) is turned into the reference's "y"
 
 
 @dataclass
 class PointClipConfig:
-    """PointCLIP-v2 scoring: the projection and how views are weighted."""
+    """PointCLIP-v2 scoring: the projection, how views are weighted, how maps become CLIP pixels."""
 
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
-    view_weights: tuple[float, ...] | None = None  # one weight >= 0 per view (None: all 1)
+    # one weight >= 0 per view; None: REFERENCE_VIEW_WEIGHTS[DEFAULT_VIEW_WEIGHTS], its first `views`
+    view_weights: tuple[float, ...] | None = None
+    clip_normalise: bool = False  # apply CLIP's mean/std to the maps (the reference does not)
+    align_corners: bool = True  # bilinear resize to CLIP's input with align_corners (zeroshot.py:75)
+
+
+def map_size(cfg: ProjectionConfig) -> int:
+    """Side in pixels of the depth maps :func:`project` returns (110 for the defaults)."""
+    return int(cfg.resolution) + 2 * int(cfg.densify_pad) - int(cfg.densify) + 1
 
 
 def check_projection(cfg: ProjectionConfig) -> ProjectionConfig:
     """Validate a projection config; a bad value is an InputError naming the field."""
-    if not 1 <= int(cfg.views) <= len(VIEW_DIRECTIONS):
-        raise InputError(f"views must be 1..{len(VIEW_DIRECTIONS)}", field="pointclip.projection.views", value=cfg.views)
-    for name in ("resolution", "depth_bins"):
-        if int(getattr(cfg, name)) < 1:
-            raise InputError("must be 1 or more", field=f"pointclip.projection.{name}", value=getattr(cfg, name))
+    if not 1 <= int(cfg.views) <= len(VIEW_ANGLES):
+        raise InputError(f"views must be 1..{len(VIEW_ANGLES)}", field="pointclip.projection.views", value=cfg.views)
+    if int(cfg.resolution) < 3:
+        raise InputError("must be 3 or more", field="pointclip.projection.resolution", value=cfg.resolution)
+    if int(cfg.depth_bins) < 3:
+        raise InputError("must be 3 or more", field="pointclip.projection.depth_bins", value=cfg.depth_bins)
     for name in ("densify", "densify_z", "smooth_xy", "smooth_z"):
         v = int(getattr(cfg, name))
         if v < 1 or v % 2 == 0:
             raise InputError("kernel sizes are odd and 1 or more", field=f"pointclip.projection.{name}", value=v)
+    if not 0 <= int(cfg.densify_pad) <= int(cfg.densify) // 2:
+        raise InputError("must be 0..densify//2", field="pointclip.projection.densify_pad", value=cfg.densify_pad)
+    if map_size(cfg) < 1:
+        raise InputError("resolution leaves no pixels after densify", field="pointclip.projection.resolution",
+                         value=cfg.resolution)
     if not 0 < cfg.obj_ratio <= 1:
         raise InputError("obj_ratio must be in (0, 1]", field="pointclip.projection.obj_ratio", value=cfg.obj_ratio)
-    if not 0 <= cfg.depth_bias < 1:
-        raise InputError("depth_bias must be in [0, 1)", field="pointclip.projection.depth_bias", value=cfg.depth_bias)
-    if cfg.smooth_sigma <= 0:
-        raise InputError("smooth_sigma must be > 0", field="pointclip.projection.smooth_sigma", value=cfg.smooth_sigma)
+    if not 0 <= cfg.depth_bias:
+        raise InputError("depth_bias must be >= 0", field="pointclip.projection.depth_bias", value=cfg.depth_bias)
+    for name in ("smooth_sigma", "smooth_sigma_z"):
+        if not getattr(cfg, name) > 0:
+            raise InputError("must be > 0", field=f"pointclip.projection.{name}", value=getattr(cfg, name))
+    if cfg.up_axis not in UP_AXES:
+        raise InputError(f"up_axis must be one of {', '.join(UP_AXES)}", field="pointclip.projection.up_axis",
+                         value=cfg.up_axis)
     return cfg
 
 
@@ -87,7 +151,7 @@ def view_weights(cfg: PointClipConfig) -> np.ndarray:
     """(V,) float64 weights, validated: one per view, each >= 0, not all zero."""
     v = int(cfg.projection.views)
     if cfg.view_weights is None:
-        return np.ones(v)
+        return np.asarray(REFERENCE_VIEW_WEIGHTS[DEFAULT_VIEW_WEIGHTS][:v], dtype=np.float64)
     w = np.asarray(cfg.view_weights, dtype=np.float64)
     if w.shape != (v,) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
         raise InputError(f"view_weights must be {v} finite numbers >= 0, not all 0",
@@ -95,30 +159,59 @@ def view_weights(cfg: PointClipConfig) -> np.ndarray:
     return w
 
 
-def view_rotations(views: int = 10) -> np.ndarray:
-    """(V, 3, 3) float64 world-to-camera rotations; rows are the camera's right, up and forward axes."""
-    out = []
-    for az, el in VIEW_DIRECTIONS[:views]:
-        a, e = math.radians(az), math.radians(el)
-        eye = np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
-        forward = -eye
-        up_hint = np.array([0.0, 0.0, 1.0]) if abs(el) < 89.0 else np.array([-math.cos(a), -math.sin(a), 0.0]) * np.sign(el)
-        right = np.cross(forward, up_hint)
-        right /= np.linalg.norm(right)
-        up = np.cross(right, forward)
-        out.append(np.stack([right, up, forward]))
-    return np.stack(out)
-
-
-def normalise(points):
-    """Centre (bounding-box centre) and scale to unit radius: (N, 3) -> (N, 3) torch float32."""
+def _euler_matrices(angles):
+    """(V, 3, 3) float32 ``X(a) @ Y(b) @ Z(c)`` of (V, 3) float32 angles (mv_utils_zs.py:45-93)."""
     import torch
 
-    pts = torch.as_tensor(points, dtype=torch.float32)
-    centre = (pts.amax(0) + pts.amin(0)) / 2
-    pts = pts - centre
-    radius = pts.norm(dim=1).amax().clamp_min(1e-12)
-    return pts / radius
+    x, y, z = angles[:, 0], angles[:, 1], angles[:, 2]
+    zero = z.detach() * 0
+    one = zero.detach() + 1
+    zmat = torch.stack([torch.cos(z), -torch.sin(z), zero, torch.sin(z), torch.cos(z), zero, zero, zero, one], 1)
+    ymat = torch.stack([torch.cos(y), zero, torch.sin(y), zero, one, zero, -torch.sin(y), zero, torch.cos(y)], 1)
+    xmat = torch.stack([one, zero, zero, zero, torch.cos(x), -torch.sin(x), zero, torch.sin(x), torch.cos(x)], 1)
+    return xmat.reshape(-1, 3, 3) @ ymat.reshape(-1, 3, 3) @ zmat.reshape(-1, 3, 3)
+
+
+def view_matrices(views: int = 10, device="cpu"):
+    """The reference's (rot_mat, rot_mat2, translation): (V, 3, 3), (V, 3, 3), (V, 1, 3) float32 torch.
+
+    A row-vector point ``p`` goes to ``p @ rot_mat @ rot_mat2 - translation`` (mv_utils_zs.py:168-174, 204-206).
+    """
+    import torch
+
+    a = torch.tensor(np.asarray(VIEW_ANGLES[:views])).float()
+    b = torch.tensor(np.asarray(VIEW_TILTS[:views])).float()
+    t = torch.tensor(np.asarray([VIEW_TRANSLATION] * views)).float().unsqueeze(1)
+    return (_euler_matrices(a).transpose(1, 2).to(device), _euler_matrices(b).transpose(1, 2).to(device),
+            t.to(device))
+
+
+def view_rotations(views: int = 10, up_axis: str = "z") -> np.ndarray:
+    """(V, 3, 3) float64 rotations from the clouds' frame to each view's: ``cam = M @ p``.
+
+    Rows: the image's down (row) axis, its right (column) axis, and the direction to the camera.
+    """
+    r1, r2, _ = view_matrices(views)
+    m = np.transpose((r1.double() @ r2.double()).numpy(), (0, 2, 1))
+    return m @ _frame_matrix(up_axis)
+
+
+def _frame_matrix(up_axis: str) -> np.ndarray:
+    """3x3 rotation from the clouds' frame to the reference's y-up frame."""
+    if up_axis == "z":
+        return np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # (x, y, z) -> (x, z, -y)
+    return np.eye(3)
+
+
+def to_reference_frame(points, up_axis: str = "z"):
+    """(N, 3) points as float32 torch in the reference's y-up frame (exact: a signed column permutation)."""
+    import torch
+
+    pts = torch.as_tensor(np.asarray(points) if not isinstance(points, torch.Tensor) else points,
+                          dtype=torch.float32)
+    if up_axis == "z":
+        pts = torch.stack([pts[:, 0], pts[:, 2], -pts[:, 1]], 1)
+    return pts
 
 
 def _check_cloud(cloud, i: int) -> None:
@@ -127,141 +220,145 @@ def _check_cloud(cloud, i: int) -> None:
         raise ValueError(f"cloud {i} must be (N, 3) with N >= 1, got {shape}")
 
 
-def _gaussian_taps(k: int, sigma: float) -> list[float]:
-    x = np.arange(k) - (k - 1) / 2
-    g = np.exp(-x ** 2 / (2 * sigma ** 2))
-    return (g / g.sum()).tolist()
-
-
-def _padded(x, r: int, dim: int):
-    """``x`` with ``r`` zeros added on both sides of ``dim``."""
+def gaussian_kernel(cfg: ProjectionConfig):
+    """The (1, 1, smooth_z, smooth_xy, smooth_xy) float32 smoothing kernel, summing to 1 (mv_utils_zs.py:209-224)."""
     import torch
 
-    shape = list(x.shape)
-    shape[dim] += 2 * r
-    out = torch.zeros(shape, dtype=x.dtype, device=x.device)
-    out.narrow(dim, r, x.shape[dim]).copy_(x)
-    return out
+    k, d = int(cfg.smooth_xy), int(cfg.smooth_z)
+    xs = np.arange(k, dtype=np.float32) - k // 2
+    k1 = np.exp(-(xs ** 2) / (2 * cfg.smooth_sigma ** 2)).astype(np.float32)
+    k2 = torch.from_numpy(k1[..., None] @ k1[None, ...])
+    k2 = k2 / k2.sum()
+    zs = np.arange(d, dtype=np.float32) - d // 2
+    kz = torch.from_numpy(np.exp(-(zs ** 2) / (2 * cfg.smooth_sigma_z ** 2)).astype(np.float32))
+    k3 = k2[None].repeat(d, 1, 1) * kz[:, None, None]
+    return (k3 / torch.sum(k3)).reshape(1, 1, d, k, k)
 
 
-def max_filter(x, k: int, dim: int):
-    """Running maximum over a centred window of odd size ``k`` along ``dim`` (zero padding)."""
+def cloud_grid(cloud, cfg: ProjectionConfig, device="cpu"):
+    """One cloud's (V, depth_bins, R, R) float32 grid of depth values (steps 1-4 of the module doc)."""
     import torch
 
-    r, n = k // 2, x.shape[dim]
-    xp = _padded(x, r, dim)
-    out = xp.narrow(dim, 0, n).clone()
-    for o in range(1, k):
-        torch.maximum(out, xp.narrow(dim, o, n), out=out)
-    return out
+    V, D, R = int(cfg.views), int(cfg.depth_bins), int(cfg.resolution)
+    rot1, rot2, trans = view_matrices(V, device)
+    pts = to_reference_frame(cloud, cfg.up_axis).to(device)
+    pts = pts.unsqueeze(0).expand(V, -1, -1)
+    pts = torch.matmul(torch.matmul(pts, rot1), rot2) - trans  # mv_utils_zs.py:204-206
+    pmax, pmin = pts.max(dim=1)[0], pts.min(dim=1)[0]  # mv_utils_zs.py:106-111
+    pcent = ((pmax + pmin) / 2)[:, None, :]
+    # the reference has no guard: a cloud of one point (extent 0) would give NaN maps
+    prange = (pmax - pmin).max(dim=-1)[0][:, None, None].clamp_min(torch.finfo(torch.float32).tiny)
+    pts = (pts - pcent) / prange * 2.
+    pts[:, :, :2] = pts[:, :, :2] * cfg.obj_ratio
+    db = cfg.depth_bias  # mv_utils_zs.py:113-126
+    x = ((pts[:, :, 0] + 1) / 2 * R).ceil_()
+    y = ((pts[:, :, 1] + 1) / 2 * R).ceil_()
+    z = ((pts[:, :, 2] + 1) / 2 + db) / (1 + db) * (D - 2)
+    z_int = z.ceil().clamp_(0, D - 1)  # the clamp only guards against rounding (z is in [0, D-2])
+    x, y, z = torch.clip(x, 1, R - 2), torch.clip(y, 1, R - 2), torch.clip(z, 1, D - 2)
+    index = (z_int * R * R + y * R + x).long()
+    grid = torch.full((V, D * R * R), float(cfg.background), dtype=torch.float32, device=device)
+    grid.scatter_reduce_(1, index, z, reduce="amax", include_self=True)  # torch_scatter's max (:127-129)
+    return grid.view(V, D, R, R).permute(0, 1, 3, 2)  # rows follow x, columns y (:130)
 
 
-def gaussian_filter(x, k: int, sigma: float, dim: int):
-    """Centred Gaussian smoothing with an odd ``k``-tap kernel along ``dim`` (zero padding, taps sum to 1)."""
-    taps = _gaussian_taps(k, sigma)
-    n = x.shape[dim]
-    xp = _padded(x, k // 2, dim)
-    out = xp.narrow(dim, 0, n) * taps[0]
-    for o in range(1, k):
-        out.add_(xp.narrow(dim, o, n), alpha=taps[o])
-    return out
+def window_max(x, k: int, pad: int, dim: int):
+    """Max over windows of ``k`` along ``dim``, stride 1, ``pad`` cells of -inf on each side (as MaxPool3d).
 
-
-def voxel_indices(clouds: Sequence, cfg: ProjectionConfig, device="cpu"):
-    """Voxel index and nearness of every point in every view.
-
-    clouds: B clouds, each (N_b, 3) metres (any frame). Returns (flat, value): flat indices into a
-    (B, V, D, R, R) grid and nearness values in [depth_bias, 1], both (sum_b N_b * V,).
+    Exact (a maximum is the same in any order), by doubling windows: 1, 2, 4, ... up to ``k``.
     """
     import torch
 
-    check_projection(cfg)
-    V, D, R = int(cfg.views), int(cfg.depth_bins), int(cfg.resolution)
-    rot = torch.as_tensor(view_rotations(V), dtype=torch.float32, device=device)
-    pts, ids = [], []
-    for b, c in enumerate(clouds):
-        _check_cloud(c, b)
-        p = normalise(c).to(device) * cfg.obj_ratio
-        pts.append(p)
-        ids.append(torch.full((len(p),), b, dtype=torch.long, device=device))
-    pts, ids = torch.cat(pts), torch.cat(ids)
-    cam = torch.einsum("vij,nj->vni", rot, pts)  # (V, N, 3): right, up, forward in [-1, 1]
-    col = ((cam[..., 0] + 1) / 2 * R).long().clamp_(0, R - 1)
-    row = ((1 - cam[..., 1]) / 2 * R).long().clamp_(0, R - 1)
-    depth01 = ((cam[..., 2] + 1) / 2).clamp_(0, 1)
-    zbin = (depth01 * D).long().clamp_(0, D - 1)
-    value = cfg.depth_bias + (1 - cfg.depth_bias) * (1 - depth01)
-    view = torch.arange(V, device=device)[:, None]
-    B = len(clouds)
-    flat = ((zbin * (B * V) + ids[None, :] * V + view) * R + row) * R + col
-    return flat.reshape(-1), value.reshape(-1)
+    if pad:
+        shape = list(x.shape)
+        shape[dim] = pad
+        edge = x.new_full(shape, -math.inf)
+        x = torch.cat([edge, x, edge], dim)
+    n, w = x.shape[dim] - k + 1, 1
+    while w < k:
+        s = min(w, k - w)
+        m = x.shape[dim] - s
+        x = torch.maximum(x.narrow(dim, 0, m), x.narrow(dim, s, m))
+        w += s
+    return x.narrow(dim, 0, n)
+
+
+def gaussian_smooth(x, cfg: ProjectionConfig):
+    """(M, D, S, S) convolved with :func:`gaussian_kernel`, zero padding that keeps the size (as Conv3d).
+
+    A sum of shifted copies, tap by tap in the kernel's order: on CPU it equals torch's Conv3d bit for
+    bit on the reference's maps and is many times faster for a 1 x 3 x 3 kernel.
+    """
+    import torch.nn.functional as F
+
+    kernel = gaussian_kernel(cfg)[0, 0]
+    kd, kxy = kernel.shape[0], kernel.shape[1]
+    if kd == 1 and kxy == 1:
+        return x * float(kernel[0, 0, 0])
+    M, D, S, _ = x.shape
+    pz, p = kd // 2, kxy // 2
+    xp = F.pad(x, (p, p, p, p, pz, pz))
+    out = x.new_zeros(x.shape)
+    for dz in range(kd):
+        for i in range(kxy):
+            for j in range(kxy):
+                out.add_(xp[:, dz:dz + D, i:i + S, j:j + S], alpha=float(kernel[dz, i, j]))
+    return out
+
+
+def grids_to_maps(grid, cfg: ProjectionConfig):
+    """(M, D, R, R) grids to (M, S, S) maps: densify, smooth, squeeze, normalise (steps 5-7; Grid2Image)."""
+    import torch
+
+    x = grid.contiguous()
+    for k, pad, dim in ((int(cfg.densify), int(cfg.densify_pad), 3), (int(cfg.densify), int(cfg.densify_pad), 2),
+                        (int(cfg.densify_z), int(cfg.densify_z) // 2, 1)):
+        if k > 1:
+            x = window_max(x, k, pad, dim)
+    x = gaussian_smooth(x.contiguous(), cfg)
+    img = torch.max(x, dim=1)[0]  # squeeze: (M, S, S)
+    img = img / torch.max(torch.max(img, dim=-1)[0], dim=-1)[0][:, None, None]
+    if cfg.invert:
+        img = 1 - img
+    return img
 
 
 def project(clouds: Sequence, cfg: ProjectionConfig | None = None, device: str = "cpu"):
-    """Depth maps of B clouds in V views: (B, V, R, R) float32 torch tensor in [0, 1].
+    """Depth maps of B clouds in V views: (B, V, S, S) float32 torch tensor in [0, 1], S = :func:`map_size`.
 
-    clouds: a sequence of (N_b, 3) arrays or tensors (metres, any frame; N_b may differ).
-    With ``invert`` (default) the background is 1 and nearer surfaces are darker.
+    clouds: a sequence of (N_b, 3) arrays or tensors (metres, any position and scale; N_b may differ),
+    z up unless ``cfg.up_axis`` says "y". With ``invert`` (default) the background is 1 and nearer
+    surfaces are darker.
     """
     import torch
 
-    cfg = cfg or ProjectionConfig()
-    B, V, D, R = len(clouds), int(cfg.views), int(cfg.depth_bins), int(cfg.resolution)
+    cfg = check_projection(cfg or ProjectionConfig())
+    B, V, S = len(clouds), int(cfg.views), map_size(cfg)
     if B == 0:
-        return torch.zeros(0, V, R, R)
-    flat, value = voxel_indices(clouds, cfg, device)
-    grid = torch.zeros(D * B * V * R * R, dtype=torch.float32, device=device)
-    grid.scatter_reduce_(0, flat, value, reduce="amax", include_self=True)
-    grid = grid.view(D, B * V, R, R)
-    # densify: a (densify_z, densify, densify) max-pool, separable
-    for k, dim in ((int(cfg.densify), 3), (int(cfg.densify), 2), (int(cfg.densify_z), 0)):
-        if k > 1:
-            grid = max_filter(grid, k, dim)
-    # smooth: a (smooth_z, smooth_xy, smooth_xy) Gaussian, separable
-    for k, dim in ((int(cfg.smooth_xy), 3), (int(cfg.smooth_xy), 2), (int(cfg.smooth_z), 0)):
-        if k > 1:
-            grid = gaussian_filter(grid, k, float(cfg.smooth_sigma), dim)
-    img = grid.amax(dim=0)  # squeeze: nearest surface along the view axis, (B*V, R, R)
-    img = img / img.flatten(1).amax(1).clamp_min(1e-12)[:, None, None]
-    if cfg.invert:
-        img = 1 - img
-    return img.view(B, V, R, R)
+        return torch.zeros(0, V, S, S)
+    for b, c in enumerate(clouds):
+        _check_cloud(c, b)
+    grid = torch.cat([cloud_grid(c, cfg, device) for c in clouds])
+    return grids_to_maps(grid, cfg).view(B, V, S, S)
 
 
-def reference_project(cloud: np.ndarray, cfg: ProjectionConfig) -> np.ndarray:
-    """Slow, obviously-correct projection without densify or smoothing (for tests): (V, R, R) float64.
+def maps_to_pixels(maps, image_size: int, mean: Sequence[float], std: Sequence[float], *,
+                   normalise: bool = False, align_corners: bool = True):
+    """Depth maps (B, V, S, S) in [0, 1] to CLIP pixels (B*V, 3, image_size, image_size).
 
-    Loops over views and points in numpy; equals :func:`project` when densify = smooth_xy =
-    smooth_z = densify_z = 1.
+    As the reference (zeroshot.py:73-76): bilinear resize with ``align_corners``, 3 equal channels, no
+    mean/std normalisation unless ``normalise``.
     """
-    V, D, R = int(cfg.views), int(cfg.depth_bins), int(cfg.resolution)
-    p = np.asarray(cloud, dtype=np.float32)
-    p = p - (p.max(0) + p.min(0)) / 2
-    p = p / max(float(np.linalg.norm(p, axis=1).max()), 1e-12) * np.float32(cfg.obj_ratio)
-    rot = view_rotations(V).astype(np.float32)
-    out = np.zeros((V, R, R))
-    for v in range(V):
-        for q in p:
-            u, w, f = rot[v] @ q
-            col = min(max(int(np.floor((u + 1) / 2 * R)), 0), R - 1)
-            row = min(max(int(np.floor((1 - w) / 2 * R)), 0), R - 1)
-            d01 = min(max((f + 1) / 2, 0.0), 1.0)
-            out[v, row, col] = max(out[v, row, col], cfg.depth_bias + (1 - cfg.depth_bias) * (1 - d01))
-        m = out[v].max()
-        out[v] /= max(m, 1e-12)
-    return 1 - out if cfg.invert else out
-
-
-def maps_to_pixels(maps, image_size: int, mean: Sequence[float], std: Sequence[float]):
-    """Depth maps (B, V, R, R) in [0, 1] to CLIP-ready pixels (B*V, 3, S, S), CLIP-normalised."""
     import torch
     import torch.nn.functional as F
 
-    B, V, R, _ = maps.shape
-    x = maps.reshape(B * V, 1, R, R)
-    if R != image_size:
-        x = F.interpolate(x, size=(image_size, image_size), mode="bilinear", align_corners=False)
+    B, V, S, _ = maps.shape
+    x = maps.reshape(B * V, 1, S, S)
+    if S != image_size:
+        x = F.interpolate(x, size=(image_size, image_size), mode="bilinear", align_corners=align_corners)
     x = x.expand(-1, 3, -1, -1)
+    if not normalise:
+        return x
     m = torch.tensor(mean, dtype=x.dtype, device=x.device)[None, :, None, None]
     s = torch.tensor(std, dtype=x.dtype, device=x.device)[None, :, None, None]
     return (x - m) / s
@@ -276,20 +373,31 @@ class PointClipScorer:
         check_projection(self.cfg.projection)
         self.weights = view_weights(self.cfg)
 
-    def view_scores(self, clouds: Sequence, texts: Sequence[str]) -> np.ndarray:
-        """Per-view cosine similarities (B, V, T) float64."""
+    def pixels(self, clouds: Sequence):
+        """CLIP input pixels (B*V, 3, S, S) of the clouds' depth maps."""
         b = self.clip.bundle
         maps = project(clouds, self.cfg.projection, device=self.clip.device)
-        pixels = maps_to_pixels(maps, b.image_size, b.mean, b.std)
-        feats = self.clip.pixel_features(pixels)  # (B*V, D)
-        txt = self.clip.text_features(list(texts))
+        return maps_to_pixels(maps, b.image_size, b.mean, b.std, normalise=bool(self.cfg.clip_normalise),
+                              align_corners=bool(self.cfg.align_corners))
+
+    def view_scores(self, clouds: Sequence, texts: Sequence[str]) -> np.ndarray:
+        """Per-view cosine similarities (B, V, T) float64."""
+        feats = self.clip.pixel_features(self.pixels(clouds))  # (B*V, D), L2-normalised
+        txt = self.clip.text_features(list(texts))  # (T, D), L2-normalised
         sims = (feats @ txt.T).double().numpy()
         return sims.reshape(len(clouds), self.cfg.projection.views, len(texts))
 
     def score(self, clouds: Sequence, texts: Sequence[str]) -> np.ndarray:
-        """Weighted mean over views of the cosine similarities: (B, T) float64."""
+        """Weighted mean over views of the cosine similarities: (B, T) float64 in [-1, 1]."""
         if not len(clouds) or not len(texts):
             return np.zeros((len(clouds), len(texts)))
         per_view = self.view_scores(clouds, texts)
         w = self.weights / self.weights.sum()
         return np.einsum("bvt,v->bt", per_view, w)
+
+    def logits(self, clouds: Sequence, texts: Sequence[str]) -> np.ndarray:
+        """The reference's zero-shot logits (B, T): ``100 / sqrt(V) * sum_v w_v cos(f_v, t)`` (zeroshot.py:99)."""
+        if not len(clouds) or not len(texts):
+            return np.zeros((len(clouds), len(texts)))
+        per_view = self.view_scores(clouds, texts)
+        return LOGIT_SCALE / math.sqrt(per_view.shape[1]) * np.einsum("bvt,v->bt", per_view, self.weights)
