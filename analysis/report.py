@@ -156,6 +156,8 @@ def _welch_pair(scores_df, ratings, cfg: ReportConfig, levels: list[str], notes:
     for name, kind, key in MEASURES:
         if kind == "scores":
             df, value = scores_df, key
+            if df is not None:  # a score not computed (no weights, ...) is named in the notes, not tested
+                df = df[df[value].notna()]
         else:
             df = None if ratings is None else ratings[ratings["question"] == key]
             value = "rating"

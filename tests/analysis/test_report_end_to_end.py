@@ -150,3 +150,21 @@ def test_human_trials_are_a_third_column_group_and_compared_by_default(tmp_path)
     config = json.loads((out / "config.json").read_text())
     assert config["config"]["sources"] == ["pipeline", "oracle", "human"]
     assert "--sources pipeline,oracle,human" in config["command"]
+
+
+def test_a_score_no_trial_has_gets_no_welch_rows_only_its_reason(tmp_path):
+    trials, ratings, _ = make_inputs(tmp_path)
+    for t in trials:
+        path = Path(t) / "scores.json"
+        s = json.loads(path.read_text())
+        s["summary"]["clip"] = None
+        s["clip"] = {"available": False, "reason": "CLIP weights are not in the cache", "steps": []}
+        path.write_text(json.dumps(s))
+    out = tmp_path / "report"
+    assert main(["report", "--ratings", str(ratings), "--scores", *trials, "--out", str(out), "--bootstrap", "0",
+                 "--no-figures"]) == 0
+    welch = json.loads((out / "welch.json").read_text())
+    assert "CLIP" not in welch and {"LLM", "H. Prompt"} <= set(welch)
+    md = (out / "report.md").read_text()
+    assert "CLIP: not computed for" in md and "CLIP weights are not in the cache" in md
+    assert "each group needs at least 2 values" not in md
