@@ -4,7 +4,9 @@ it writes into scores.json and the summary metrics it fills (their records: eval
 A score is ``Score(name, key, metrics, needs, compute)``; ``compute(scorer, trial)`` gets the
 TrialScorer (its settings and shared models, loaded once) and the TrialView below, and returns a
 ScoreOutput. ``TrialScorer.score`` runs every registered score in order. Adding a score: register its
-metric records, then ``SCORES.register(Score(...))`` in its module, imported by evaluation.scores.
+metric records, then ``SCORES.register(Score(...))`` in its module, imported by evaluation.scores; a
+score with settings of its own gives ``options=`` a dataclass, and ScoreConfig gains its section
+(``options.<name>``) with no other change.
 """
 
 from __future__ import annotations
@@ -68,6 +70,9 @@ class Score:
     needs: tuple[str, ...]  # of NEEDS
     compute: Callable  # (scorer, view: TrialView) -> ScoreOutput
     timing: str | None = None  # the key of its seconds in scores.json's timings
+    # its own settings: a dataclass (an optional ``check()`` raises InputError), set as ScoreConfig.options[name]
+    # (`sculpt score --set options.<name>.<field>=VALUE`) and read with ``scorer.options(name)``
+    options: type | None = None
 
     def __post_init__(self):
         bad = [n for n in self.needs if n not in NEEDS]

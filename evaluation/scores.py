@@ -64,6 +64,26 @@ class ScoreConfig:
     llm: LLMRatingConfig = field(default_factory=LLMRatingConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     clay: ClayConfig = field(default_factory=ClayConfig)  # which points are the clay (evaluation.clay)
+    # settings of the scores that declare their own (Score.options): {score name: its settings}
+    options: dict = field(default_factory=lambda: default_options())
+
+
+def default_options() -> dict:
+    """{score name: its settings' defaults} of every registered score that declares settings."""
+    return {score.name: to_dict(score.options()) for score in SCORES if score.options is not None}
+
+
+def score_options(score_name: str, raw: dict | None):
+    """The settings dataclass of ``score_name`` from ``raw`` (a ScoreConfig.options entry; None: defaults)."""
+    from pipeline.common.config import from_dict
+
+    score = SCORES.get(score_name)
+    if score.options is None:
+        raise InputError(f"score {score_name!r} takes no options", field=f"options.{score_name}")
+    opts = from_dict(score.options, dict(raw or {}), source=f"options.{score_name}")
+    if hasattr(opts, "check"):
+        opts.check()
+    return opts
 
 
 def check_score_config(cfg: ScoreConfig) -> ScoreConfig:
@@ -82,12 +102,18 @@ def check_score_config(cfg: ScoreConfig) -> ScoreConfig:
     view_weights(cfg.pointclip)
     if int(cfg.pointclip_batch_clouds) < 1:
         raise InputError("must be 1 or more", field="pointclip_batch_clouds", value=cfg.pointclip_batch_clouds)
-    return dataclasses.replace(cfg, clip_templates=tuple(clip_t), pointclip_templates=tuple(pc_t))
+    if not isinstance(cfg.options, dict):
+        raise InputError("options must be an object {score name: settings}", field="options", value=cfg.options)
+    options = {**{k: None for k in default_options()}, **cfg.options}  # every declared section, defaults filled
+    options = {name: to_dict(score_options(name, raw)) for name, raw in options.items()}
+    return dataclasses.replace(cfg, clip_templates=tuple(clip_t), pointclip_templates=tuple(pc_t), options=options)
 
 
 def config_digest(cfg: ScoreConfig) -> str:
     """sha256 of the settings that change the scores (not device, batch size, threads or cache folder)."""
     data = to_dict(cfg)
+    if not data.get("options"):  # no score declares settings: the digest of the configs before options existed
+        data.pop("options", None)
     for section, key in _NOT_IN_DIGEST:
         data.get(section, {}).pop(key, None)
     return hashlib.sha256(dumps(data, sort_keys=True).encode()).hexdigest()[:16]
@@ -167,6 +193,10 @@ class TrialScorer:
 
             self._pointclip = PointClipScorer(self._clip, self.cfg.pointclip)
         return self._pointclip
+
+    def options(self, score_name: str):
+        """The settings of a score that declares its own (Score.options), as this scorer's config gives them."""
+        return score_options(score_name, self.cfg.options.get(score_name))
 
     def llm_backend(self) -> tuple[Any, str | None]:
         if self._llm is None:

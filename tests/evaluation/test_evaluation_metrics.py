@@ -104,3 +104,59 @@ def test_every_registered_score_fills_only_recorded_metrics_and_says_what_it_nee
     filled = [m for s in SCORES for m in s.metrics]
     assert sorted(filled) == sorted(METRICS.names()) and len(set(filled)) == len(filled)
     assert all(s.needs and set(s.needs) <= set(NEEDS) for s in SCORES)
+
+
+def test_a_new_score_brings_its_own_settings_section(tmp_path, monkeypatch):
+    from dataclasses import dataclass
+
+    from evaluation.registry import SCORES, Score, ScoreOutput
+    from evaluation.scores import check_score_config, config_digest
+    from pipeline.common.config import layered
+
+    @dataclass
+    class StepOptions:
+        weight: float = 1.0
+
+        def check(self):
+            if self.weight <= 0:
+                raise InputError("must be positive", field="options.steps.weight", value=self.weight)
+
+    monkeypatch.setitem(METRICS._items, "steps_w", Metric("steps_w", "Weighted steps", "count", 1, "lower", 0.0))
+
+    def weighted(scorer, view):
+        return ScoreOutput({"w": scorer.options("steps").weight}, {"steps_w": scorer.options("steps").weight * 2})
+
+    plain = config_digest(check_score_config(ScoreConfig()))
+    monkeypatch.setitem(SCORES._items, "steps", Score("steps", "steps", ("steps_w",), (), weighted,
+                                                      options=StepOptions))
+    cfg = layered(ScoreConfig, sets=["options.steps.weight=2.5", "llm.backend=\"none\"", "pointclip_enabled=false"])
+    assert cfg.options == {"steps": {"weight": 2.5}}
+    root = make_synthetic_trial(tmp_path / "t", steps=2, points=200)
+    scores = TrialScorer(cfg, warn=lambda m: None).score(root)
+    assert scores["steps"] == {"w": 2.5} and scores["summary"]["steps_w"] == 5.0
+    assert scores["config"]["options"] == {"steps": {"weight": 2.5}}
+    assert config_digest(check_score_config(cfg)) != plain
+    with pytest.raises(InputError, match="options.steps.weight"):
+        check_score_config(layered(ScoreConfig, sets=["options.steps.weight=-1"]))
+    with pytest.raises(InputError, match="unknown key"):
+        layered(ScoreConfig, sets=["options.steps.speed=1"])
+    with pytest.raises(InputError, match="takes no options"):
+        check_score_config(ScoreConfig(options={"llm": {}}))
+
+
+def test_no_declared_settings_leave_the_digest_as_it_was():
+    """Without a score that declares settings, the digest is the one of configs before options existed,
+    so trials scored before are not re-scored for it."""
+    import hashlib
+
+    from evaluation.scores import _NOT_IN_DIGEST, check_score_config, config_digest
+    from pipeline.common.config import to_dict
+    from pipeline.common.io import dumps
+
+    cfg = check_score_config(ScoreConfig())
+    assert cfg.options == {}
+    before = to_dict(cfg)
+    before.pop("options")
+    for section, key in _NOT_IN_DIGEST:
+        before.get(section, {}).pop(key, None)
+    assert config_digest(cfg) == hashlib.sha256(dumps(before, sort_keys=True).encode()).hexdigest()[:16]
