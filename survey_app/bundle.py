@@ -13,6 +13,8 @@ The manifest stays on the server; the rater page shows only the image and the sh
 
 from __future__ import annotations
 
+import dataclasses
+import numbers
 import os
 import shutil
 import sys
@@ -47,6 +49,12 @@ class BuildConfig:
     px: int = 512  # size of that view in pixels
     seed: int = 0  # seeds the item ids, the attention checks and every rater's item order
     attention_checks: int = 0  # attention-check items added (an image asking for a given rating)
+    platform: str = "none"  # "none" | "prolific" | "mturk": where raters come from (survey_app.crowd)
+    completion_code: str | None = None  # shown on the end page (required with a platform)
+    completion_url: str | None = None  # where the end page sends raters (Prolific's by default)
+    failed_check_code: str | None = None  # the code for a rater who failed an attention check
+    items_per_rater: int | None = None  # K shape items per rater, balanced (None: all); attention items on top
+    assignment_timeout_s: float = 3600.0  # an unfinished rater idle this long releases their unanswered items
 
 
 @dataclass
@@ -140,8 +148,17 @@ def attention_image(instruction: str, px: int = 512, seed: int = 0) -> np.ndarra
     return np.asarray(im)
 
 
-def _validate(cfg: BuildConfig) -> None:
+def _is_int(v) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+def _validate(cfg: BuildConfig, n_shapes: int | None = None) -> None:
+    """Check a build config (errors name the `sculpt survey build` flag); ``n_shapes``: the number of
+    shape items, which ``items_per_rater`` may not exceed."""
+    import math
     import re
+
+    from .crowd import check_platform_config
 
     if not re.fullmatch(r"[a-z0-9]+", str(cfg.camera)):
         raise InputError("camera names are lower-case letters and digits", field="camera", value=cfg.camera)
@@ -149,6 +166,16 @@ def _validate(cfg: BuildConfig) -> None:
         raise InputError("image size must be positive", field="px", value=cfg.px)
     if int(cfg.attention_checks) < 0:
         raise InputError("must be 0 or more", field="attention-checks", value=cfg.attention_checks)
+    check_platform_config(cfg)
+    k = cfg.items_per_rater
+    if k is not None:
+        if not _is_int(k) or k < 1:
+            raise InputError("must be a whole number, 1 or more", field="items-per-rater", value=k)
+        if n_shapes is not None and k > n_shapes:
+            raise InputError(f"is more than the {n_shapes} shape items", field="items-per-rater", value=k)
+    t = cfg.assignment_timeout_s
+    if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t) or t <= 0:
+        raise InputError("must be a number of seconds above 0", field="assignment-timeout", value=t)
 
 
 def build_bundle(trials: Sequence[str | os.PathLike], out: str | os.PathLike, cfg: BuildConfig | None = None,
@@ -158,8 +185,12 @@ def build_bundle(trials: Sequence[str | os.PathLike], out: str | os.PathLike, cf
     Every trial is checked before anything is written, and the bundle is written into a temporary
     folder renamed to ``out`` at the end, so a bad trial leaves nothing behind.
     """
+    from .crowd import default_completion_url
+
     cfg = cfg or BuildConfig()
-    _validate(cfg)
+    _validate(cfg, n_shapes=len(trials) if trials else None)
+    if cfg.completion_url is None and default_completion_url(cfg):
+        cfg = dataclasses.replace(cfg, completion_url=default_completion_url(cfg))  # recorded in the manifest
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError("already exists and is not empty; choose another --out", file=str(out))
@@ -255,4 +286,8 @@ def load_bundle(root: str | os.PathLike) -> Bundle:
         items.append(item)
     if not items:
         raise InputError("bundle has no items", file=str(manifest))
+    try:
+        _validate(cfg, n_shapes=sum(1 for it in items if it.kind == "shape"))
+    except InputError as e:
+        raise InputError(f"bad build config: {e}", file=str(manifest)) from None
     return Bundle(root=root, config=cfg, items=items)

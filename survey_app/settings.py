@@ -3,7 +3,7 @@
 ``streamlit run survey_app/app.py -- --bundle B --db URL`` passes them as arguments; tests (Streamlit's
 AppTest cannot pass argv) and hosted deployments set ``SURVEY_BUNDLE`` and ``SURVEY_DB`` instead.
 The admin password comes from Streamlit secrets (``survey_admin_password``) or ``SURVEY_ADMIN_PASSWORD``;
-there is no default, and with none configured the admin page does not exist.
+there is no default, and with none configured (or a blank one) the admin page does not exist.
 """
 
 from __future__ import annotations
@@ -44,13 +44,39 @@ def load_settings(argv: list[str] | None = None) -> AppSettings:
     return AppSettings(bundle=bundle, db=db)
 
 
-def admin_password() -> str | None:
-    """The configured admin password, or None when there is none (then the admin page is absent)."""
+def _configured_passwords() -> list[tuple[str, object]]:
+    """(source, value) of each admin password that is set: Streamlit secrets first, then the environment."""
+    out: list[tuple[str, object]] = []
     try:
         import streamlit as st
 
         value = st.secrets.get(SECRET_ADMIN_PASSWORD)
-    except Exception:  # no secrets.toml, or streamlit not running: fall back to the environment
+    except Exception:  # no secrets.toml, or streamlit not running: only the environment counts
         value = None
-    value = value or os.environ.get(ENV_ADMIN_PASSWORD)
-    return str(value) if value else None
+    if value is not None:
+        out.append((f"secrets {SECRET_ADMIN_PASSWORD}", value))
+    if os.environ.get(ENV_ADMIN_PASSWORD) is not None:
+        out.append((ENV_ADMIN_PASSWORD, os.environ[ENV_ADMIN_PASSWORD]))
+    return out
+
+
+def admin_password() -> str | None:
+    """The configured admin password, or None when there is none (then the admin page is absent).
+
+    A blank value (empty or whitespace only) counts as not set: it never opens the admin page.
+    """
+    for _source, value in _configured_passwords():
+        if str(value).strip():
+            return str(value)
+    return None
+
+
+def blank_admin_password() -> str | None:
+    """Where an admin password is set but blank (``SURVEY_ADMIN_PASSWORD`` or the secret), else None.
+
+    `sculpt survey serve` refuses to start then, rather than silently running without an admin page.
+    """
+    for source, value in _configured_passwords():
+        if not str(value).strip():
+            return source
+    return None

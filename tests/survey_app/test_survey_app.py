@@ -148,7 +148,10 @@ def test_survey_app_order_differs_between_raters_and_is_reproducible(db, bundle,
     (a, seq_a), (b, seq_b) = orders.items()
     assert seq_a != seq_b and sorted(seq_a) == sorted(seq_b) == sorted(it.id for it in bundle.items)
     ids = [it.id for it in bundle.items]
-    assert seq_a == item_order(ids, bundle.seed, a) and seq_b == item_order(ids, bundle.seed, b)
+    checks = {it.id for it in bundle.items if it.kind == "attention"}
+    assert seq_a == item_order(ids, bundle.seed, a, attention=checks)
+    assert seq_b == item_order(ids, bundle.seed, b, attention=checks)
+    assert seq_a[0] not in checks and seq_b[0] not in checks  # a shape item comes first
 
 
 def test_survey_app_resumes_after_restart(db, bundle):

@@ -42,7 +42,9 @@ def test_survey_bundle_ids_and_image_names_reveal_nothing(trials, tmp_path):
     assert files == sorted(it.image for it in b.items)
     # the manifest, kept server-side, holds the mapping and the build config
     m = json.loads((b.root / "manifest.json").read_text())
-    assert m["config"] == {"camera": "iso", "px": 512, "seed": 5, "attention_checks": 1}
+    assert m["config"] == {"camera": "iso", "px": 512, "seed": 5, "attention_checks": 1, "platform": "none",
+                           "completion_code": None, "completion_url": None, "failed_check_code": None,
+                           "items_per_rater": None, "assignment_timeout_s": 3600.0}
     assert {i["trial"] for i in m["items"] if i["kind"] == "shape"} == {str(t.resolve()) for t in trials}
 
 
@@ -83,3 +85,28 @@ def test_survey_order_is_seeded_per_rater():
     assert item_order(ids, 4, "rater-a") != a1
     orders = {tuple(item_order(ids, 0, f"r{i:03d}")) for i in range(25)}
     assert len(orders) == 25
+
+
+def test_survey_bundle_old_manifest_without_platform_fields_loads(trials, tmp_path):
+    b = build_bundle(trials, tmp_path / "old", BuildConfig(seed=2))
+    path = b.root / "manifest.json"
+    m = json.loads(path.read_text())
+    m["config"] = {"camera": "iso", "px": 512, "seed": 2, "attention_checks": 0}  # as written before issue 19
+    path.write_text(json.dumps(m))
+    cfg = load_bundle(b.root).config
+    assert (cfg.platform, cfg.completion_code, cfg.items_per_rater, cfg.assignment_timeout_s) == \
+        ("none", None, None, 3600.0)
+
+
+def test_survey_bundle_refuses_a_tampered_platform_config(trials, tmp_path):
+    b = build_bundle(trials, tmp_path / "t", BuildConfig(seed=2))
+    path = b.root / "manifest.json"
+    m = json.loads(path.read_text())
+    m["config"].update(platform="prolific", completion_code="<script>")
+    path.write_text(json.dumps(m))
+    with pytest.raises(InputError, match="manifest.json.*completion-code"):
+        load_bundle(b.root)
+    m["config"].update(completion_code="OK", items_per_rater=len(trials) + 1)
+    path.write_text(json.dumps(m))
+    with pytest.raises(InputError, match="items-per-rater"):
+        load_bundle(b.root)

@@ -1,7 +1,9 @@
-"""Survey storage: constraints, refusals, export, 25 raters at once, and a SIGKILL mid-run."""
+"""Survey storage: constraints, refusals, export, 25 raters at once, a SIGKILL mid-run, platform ids,
+active time, the first item, and opening a database made before issue 19."""
 
 from __future__ import annotations
 
+import hashlib
 import signal
 import sqlite3
 import subprocess
@@ -9,13 +11,18 @@ import sys
 import textwrap
 import threading
 
+from datetime import datetime, timedelta, timezone
+
 import pandas as pd
 import pytest
 from sqlalchemy import text
 from sqlalchemy.exc import IntegrityError
 
+import survey_app.storage as storage
+from analysis.ratings import load_ratings
 from pipeline.common.errors import InputError
-from survey_app.bundle import BuildConfig, build_bundle
+from pipeline.common.seeding import make_rng
+from survey_app.bundle import BuildConfig, Item, build_bundle
 from survey_app.demo import make_demo_trials
 from survey_app.ordering import item_order
 from survey_app.storage import QUESTIONS, RATING_COLUMNS, SqliteStore, SurveyStore, open_store, storage_backends
@@ -269,3 +276,190 @@ def test_survey_storage_flags_failed_attention_checks(store, bundle):
     assert df.loc[df["item_id"] == check.id, "attention_check"].all()
     assert set(store.ratings_frame(drop_failed_raters=True)["rater_id"]) == {"careful"}
     assert {r["rater_id"]: r["attention_passed"] for r in store.rater_progress()} == {"careful": True, "careless": False}
+
+
+# --- issue 19: platform ids, active time, attention never first, upgrade of an older database -------
+
+OLD_SCHEMA = """
+CREATE TABLE survey_meta ("key" VARCHAR(64) NOT NULL, value TEXT NOT NULL, PRIMARY KEY ("key"));
+CREATE TABLE items (item_id VARCHAR(64) NOT NULL, kind VARCHAR(16) NOT NULL, image VARCHAR(255) NOT NULL,
+    shape VARCHAR(255) NOT NULL, prompt TEXT NOT NULL, source VARCHAR(64) NOT NULL, trial TEXT NOT NULL,
+    expected INTEGER, instruction TEXT, PRIMARY KEY (item_id),
+    CONSTRAINT ck_items_kind CHECK (kind IN ('shape', 'attention')),
+    CONSTRAINT ck_items_expected CHECK (expected IS NULL OR expected BETWEEN 1 AND 5));
+CREATE TABLE raters (rater_id VARCHAR(64) NOT NULL, created_at VARCHAR(32) NOT NULL, finished_at VARCHAR(32),
+    PRIMARY KEY (rater_id));
+CREATE TABLE assignments (rater_id VARCHAR(64) NOT NULL, item_id VARCHAR(64) NOT NULL, position INTEGER NOT NULL,
+    assigned_at VARCHAR(32) NOT NULL, shown_at VARCHAR(32),
+    CONSTRAINT pk_assignments PRIMARY KEY (rater_id, position),
+    CONSTRAINT uq_assignments_rater_item UNIQUE (rater_id, item_id),
+    CONSTRAINT ck_assignments_position CHECK (position >= 1),
+    FOREIGN KEY(rater_id) REFERENCES raters (rater_id), FOREIGN KEY(item_id) REFERENCES items (item_id));
+CREATE TABLE answers (answer_id INTEGER NOT NULL, rater_id VARCHAR(64) NOT NULL, item_id VARCHAR(64) NOT NULL,
+    question VARCHAR(16) NOT NULL, rating INTEGER NOT NULL, shown_at VARCHAR(32), answered_at VARCHAR(32) NOT NULL,
+    PRIMARY KEY (answer_id),
+    CONSTRAINT fk_answers_assignment FOREIGN KEY(rater_id, item_id) REFERENCES assignments (rater_id, item_id),
+    CONSTRAINT ck_answers_rating CHECK (rating BETWEEN 1 AND 5),
+    CONSTRAINT ck_answers_question CHECK (question IN ('prompt', 'quality')),
+    CONSTRAINT uq_answers_rater_item_question UNIQUE (rater_id, item_id, question),
+    FOREIGN KEY(rater_id) REFERENCES raters (rater_id), FOREIGN KEY(item_id) REFERENCES items (item_id));
+"""
+
+
+def old_database(path, bundle) -> None:
+    """A survey database as the code before issue 19 made it, with one rater who answered one item."""
+    con = sqlite3.connect(path)
+    con.executescript(OLD_SCHEMA)
+    for i in bundle.items:
+        con.execute("INSERT INTO items VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (i.id, i.kind, i.image, i.shape, i.prompt, i.source, i.trial, i.expected, i.instruction))
+    it = sorted(bundle.items, key=lambda i: i.id)[0]  # the item at position 1, answered
+    digest = hashlib.sha256("\n".join(sorted(i.id for i in bundle.items)).encode()).hexdigest()
+    con.executemany("INSERT INTO survey_meta VALUES (?, ?)", [
+        ("bundle_digest", digest), ("bundle_seed", str(bundle.seed)), ("created_at", "2026-01-01T00:00:00.000+00:00"),
+        ("bundle_config", '{"attention_checks": 1, "camera": "iso", "px": 512, "seed": 11}')])
+    con.execute("INSERT INTO raters VALUES ('old-rater', '2026-01-01T00:00:01.000+00:00', NULL)")
+    for p, item in enumerate(sorted(i.id for i in bundle.items), 1):
+        con.execute("INSERT INTO assignments VALUES ('old-rater', ?, ?, '2026-01-01T00:00:01.000+00:00', NULL)",
+                    (item, p))
+    con.execute("UPDATE assignments SET shown_at = '2026-01-01T00:00:02.000+00:00' WHERE item_id = ?", (it.id,))
+    for q, v in (("prompt", 4), ("quality", 2)):
+        con.execute("INSERT INTO answers (rater_id, item_id, question, rating, shown_at, answered_at) "
+                    "VALUES ('old-rater', ?, ?, ?, '2026-01-01T00:00:02.000+00:00', '2026-01-01T00:00:09.500+00:00')",
+                    (it.id, q, v))
+    con.commit()
+    con.close()
+
+
+def test_survey_storage_upgrades_a_database_made_before_issue_19(bundle, tmp_path):
+    path = tmp_path / "old.sqlite"
+    old_database(path, bundle)
+    store = open_store(f"sqlite:///{path}", create=True)  # adds what is missing, keeps every row
+    con = sqlite3.connect(path)
+    cols = {t: {r[1] for r in con.execute(f"PRAGMA table_info({t})")} for t in ("raters", "assignments", "answers")}
+    tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    con.close()
+    assert {"platform", "study_id", "session_id", "withdrawn_at"} <= cols["raters"]
+    assert {"visit_shown_at", "visit_id"} <= cols["assignments"] and "visit_shown_at" in cols["answers"]
+    assert "withdrawals" in tables
+    assert store.load_items(bundle.items, bundle_seed=bundle.seed) == 0  # the same bundle: accepted
+    rows = store.ratings_rows()
+    assert [(r["question"], r["rating"]) for r in rows] == [("prompt", 4), ("quality", 2)]
+    assert rows[0]["platform"] == "none" and rows[0]["time_on_item_s"] == 7.5 and rows[0]["active_time_s"] is None
+    assert store.design_config() == {"items_per_rater": None, "assignment_timeout_s": 3600.0}
+    assert store.next_item("old-rater")[0] == 2  # resumes where it was
+    new = store.new_rater("new-rater")
+    store.mark_shown(new, store.order(new)[0], visit="v1")
+    store.answer_item(new, store.order(new)[0], {"prompt": 1, "quality": 1})
+    assert store.withdraw("old-rater") == 2 and {r["rater_id"] for r in store.ratings_rows()} == {new}
+    open_store(f"sqlite:///{path}", create=True).dispose()  # opening again: nothing left to add
+
+
+def test_survey_storage_refuses_an_old_table_it_cannot_complete(tmp_path):
+    path = tmp_path / "odd.sqlite"
+    con = sqlite3.connect(path)
+    con.executescript(OLD_SCHEMA + "CREATE TABLE withdrawals (rater_id VARCHAR(64) PRIMARY KEY, "
+                                   "withdrawn_at VARCHAR(32) NOT NULL);")
+    con.close()
+    with pytest.raises(InputError, match="withdrawals.*answers_removed.*new database"):
+        open_store(f"sqlite:///{path}", create=True)
+
+
+def test_survey_storage_active_time_leaves_out_the_break(store, monkeypatch):
+    clock = [datetime(2026, 5, 4, 9, 0, tzinfo=timezone.utc)]
+    monkeypatch.setattr(storage, "now_iso", lambda: clock[0].isoformat(timespec="milliseconds"))
+    rater = store.new_rater("visit-rater")
+    item, other = store.order(rater)[:2]
+    store.mark_shown(rater, item, visit="visit-A")
+    clock[0] += timedelta(seconds=20)
+    store.mark_shown(rater, item, visit="visit-A")  # a rerun in the same visit changes nothing
+    clock[0] += timedelta(hours=2)  # a break; then the link again in a new browser session
+    store.mark_shown(rater, item, visit="visit-B")
+    clock[0] += timedelta(seconds=12.25)
+    store.answer_item(rater, item, {"prompt": 3, "quality": 4})
+    store.mark_shown(rater, other)  # no visit given: the first showing is also the visit's
+    clock[0] += timedelta(seconds=3)
+    store.answer_item(rater, other, {"prompt": 3, "quality": 4})
+    df = store.ratings_frame()
+    first = df[df["item_id"] == item]
+    assert (first["time_on_item_s"] == 2 * 3600 + 20 + 12.25).all()  # raw: the break included
+    assert (first["active_time_s"] == 12.25).all()  # within the visit that answered
+    assert (first["shown_at"] == "2026-05-04T09:00:00.000+00:00").all()
+    assert (first["visit_shown_at"] == "2026-05-04T11:00:20.000+00:00").all()
+    second = df[df["item_id"] == other]
+    assert (second["time_on_item_s"] == 3.0).all() and (second["active_time_s"] == 3.0).all()
+    assert df["time_on_item_s"].dtype == float and df["active_time_s"].dtype == float
+    with pytest.raises(InputError, match="visit"):
+        store.mark_shown(rater, item, visit="x" * 200)
+
+
+def test_survey_storage_platform_ids(store, tmp_path):
+    pid = "5f9c2a1b3c4d5e6f7a8b9c0d"
+    r = store.new_rater(pid, platform="prolific", study_id="study_1", session_id="sess-1")
+    assert r == pid and store.rater_info(pid)["platform"] == "prolific"
+    assert store.arrive("prolific", pid, study_id="other", session_id="sess-2") == pid  # recorded ones stay
+    info = store.rater_info(pid)
+    assert (info["study_id"], info["session_id"], info["withdrawn_at"]) == ("study_1", "sess-1", None)
+    w = store.arrive("mturk", "A1B2C3D4E5F6G7")
+    assert store.rater_info(w)["study_id"] is None
+    assert store.arrive("mturk", "A1B2C3D4E5F6G7", study_id="HIT9", session_id="ASSIGN9") == w
+    assert (store.rater_info(w)["study_id"], store.rater_info(w)["session_id"]) == ("HIT9", "ASSIGN9")
+    for bad in ({"platform": "prolific", "platform_id": "has space"}, {"platform": "prolific", "platform_id": ""},
+                {"platform": "mturk", "platform_id": "a1b2c3d4e5"}, {"platform": "mturk", "platform_id": "SHORT"},
+                {"platform": "mturk", "platform_id": "A" * 65}, {"platform": "qualtrics", "platform_id": "X1234567"}):
+        with pytest.raises(InputError):
+            store.arrive(**bad)
+    with pytest.raises(InputError, match="study_id"):
+        store.arrive("prolific", "abc123", study_id="no spaces here")
+    with pytest.raises(InputError, match="session_id"):
+        store.new_rater("abc1234", platform="prolific", session_id="x" * 129)
+    assert store.rater_info("nobody") is None and store.rater_info("no such; id") is None
+    store.answer_item(pid, store.order(pid)[0], {"prompt": 2, "quality": 3})
+    df = store.ratings_frame()
+    assert set(df[["platform", "study_id", "session_id"]].itertuples(index=False, name=None)) == \
+        {("prolific", "study_1", "sess-1")}
+    path = tmp_path / "p.csv"
+    store.export_csv(path)
+    assert len(load_ratings(path)) == 2  # analysis reads the export with its new columns
+
+
+def test_survey_storage_two_tabs_arriving_at_once_make_one_rater(store):
+    for round_ in range(5):
+        pid = f"{round_:02d}aa11bb22cc33dd44ee55ff"
+        barrier = threading.Barrier(2)
+        got, errors = [], []
+
+        def go():
+            try:
+                s = open_store(store.url)
+                barrier.wait(timeout=30)
+                got.append(s.arrive("prolific", pid, study_id="S1"))
+                s.dispose()
+            except Exception as e:  # asserted on below
+                errors.append(repr(e))
+
+        threads = [threading.Thread(target=go) for _ in range(2)]
+        [t.start() for t in threads]
+        [t.join(timeout=60) for t in threads]
+        assert not errors and got == [pid, pid]
+        assert [r["rater_id"] for r in store.rater_progress()].count(pid) == 1
+        assert len(store.order(pid)) == len(store.items())
+
+
+def test_survey_storage_attention_check_is_never_first(tmp_path):
+    items = [Item(id=f"s{i}", image="x.png", shape="X", prompt="p", source="pipeline", trial="t") for i in range(3)]
+    items += [Item(id=f"a{i}", image="x.png", shape="X", prompt="", source="attention-check", trial="",
+                   kind="attention", expected=3, instruction="choose 3") for i in range(2)]
+    store = open_store(f"sqlite:///{tmp_path / 'first.sqlite'}", create=True)
+    store.load_items(items, bundle_seed=0)
+    ids = sorted(it.id for it in items)
+    raters = [f"first-{n:03d}" for n in range(100)]
+    # the plain seeded permutation (the order before this fix) opens with a check for many of them
+    raw_first = [ids[int(make_rng(0, "survey-order", r).permutation(len(ids))[0])] for r in raters]
+    assert sum(f.startswith("a") for f in raw_first) > 10
+    for r in raters:
+        order = store.order(store.new_rater(r))
+        assert order[0].startswith("s"), (r, order)
+        assert sorted(order) == ids
+        assert order == item_order(ids, 0, r, attention=["a0", "a1"])
+    assert item_order(["a0", "a1"], 0, "only-checks", attention=["a0", "a1"])  # no shape item: any order
