@@ -54,3 +54,34 @@ def test_every_prior_is_made_by_name_or_says_what_it_needs(name):
         assert str(e)
         return
     assert callable(prior) and getattr(prior, "name", name) == name
+
+
+def test_a_new_llm_backend_is_one_class_and_its_registration(monkeypatch, tmp_path):
+    """A toy transport that answers every request with a fixed JSON: registered in one line, it is made,
+    checked for options and pre-flighted like the built-in ones, and its replies are validated."""
+    import json
+
+    from pipeline.llm import preflight
+    from pipeline.roles.requests import assistance_request
+
+    class EchoBackend(LLMBackend):
+        name = "echo"
+
+        def __init__(self, reply: str = "{}", max_retries: int = 2, cache_dir: str | None = None):
+            super().__init__("echo-1", max_retries=max_retries, cache_dir=cache_dir)
+            self.reply = reply
+
+        def _complete(self, messages, request):
+            return self.reply
+
+    monkeypatch.setattr(BACKENDS, "_items", dict(BACKENDS._items))
+    BACKENDS.register("echo")(lambda: EchoBackend)
+    good = json.dumps(make_backend("rule").ask(assistance_request("a line")).value)
+    reply = make_backend("echo", reply=good).ask(assistance_request("a line"))
+    assert reply.ok and isinstance(reply.value, dict)
+    bad = make_backend("echo", reply="not json", max_retries=0).ask(assistance_request("a line"))
+    assert not bad.ok
+    with pytest.raises(InputError, match="unknown option"):
+        make_backend("echo", temperature=0.3)
+    preflight("echo")  # the base class's pre-flight: nothing to check
+    test_every_llm_backend_is_a_backend_with_its_name_and_a_preflight("echo")  # and the contract holds
