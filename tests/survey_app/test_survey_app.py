@@ -25,16 +25,6 @@ def bundle(tmp_path_factory):
     return build_bundle(trials, root / "bundle", BuildConfig(seed=21, attention_checks=1))
 
 
-@pytest.fixture
-def db(bundle, tmp_path, monkeypatch):
-    url = f"sqlite:///{tmp_path / 'survey.sqlite'}"
-    monkeypatch.setenv("SURVEY_BUNDLE", str(bundle.root))
-    monkeypatch.setenv("SURVEY_DB", url)
-    monkeypatch.delenv("SURVEY_ADMIN_PASSWORD", raising=False)
-    yield url
-    st.cache_resource.clear()
-
-
 def run_app(rater: str | None = None, secrets: dict | None = None) -> AppTest:
     at = AppTest.from_file(APP, default_timeout=30)
     if rater:

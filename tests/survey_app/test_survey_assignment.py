@@ -17,21 +17,11 @@ import survey_app.storage as storage
 from pipeline.cli.main import main
 from pipeline.common.errors import InputError
 from survey_app.assignment import DesignConfig, balanced_order, choose_items, live_counts
-from survey_app.bundle import Item
 from survey_app.ordering import item_order
 from survey_app.storage import DESIGN_COLUMNS, design_lock_statement, open_store
+from survey_items import complete, make_items
 
 SEED = 7
-
-
-def make_items(n_shape: int, n_attention: int) -> list[Item]:
-    """Items for the store alone (no images needed): n_shape shape items, n_attention checks."""
-    items = [Item(id=f"s{i:011x}", image=f"s{i}.png", shape=("X", "line", "chair")[i % 3], prompt="a shape",
-                  source=("pipeline", "oracle")[i % 2], trial=f"/trials/t{i}") for i in range(n_shape)]
-    items += [Item(id=f"a{i:011x}", image=f"a{i}.png", shape="X", prompt="", source="attention-check", trial="",
-                   kind="attention", expected=i % 5 + 1, instruction=f"choose {i % 5 + 1}")
-              for i in range(n_attention)]
-    return items
 
 
 def make_store(path, items, k, timeout_s=3600.0):
@@ -39,16 +29,6 @@ def make_store(path, items, k, timeout_s=3600.0):
     store.load_items(items, bundle_seed=SEED, bundle_config={"seed": SEED, "items_per_rater": k,
                                                               "assignment_timeout_s": timeout_s})
     return store
-
-
-def complete(store, rater: str) -> None:
-    """The rater answers every assigned item (attention checks as asked) and finishes."""
-    expected = {it.id: it.expected for it in store.items() if it.kind == "attention"}
-    for item in store.order(rater):
-        store.mark_shown(rater, item)
-        v = expected.get(item, 4)
-        store.answer_item(rater, item, {"prompt": v, "quality": v})
-    store.finish(rater)
 
 
 def finished_counts(store) -> Counter:

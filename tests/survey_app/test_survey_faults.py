@@ -32,16 +32,6 @@ def bundle(tmp_path_factory):
     return build_bundle(trials, root / "bundle", BuildConfig(seed=8))
 
 
-@pytest.fixture
-def db(bundle, tmp_path, monkeypatch):
-    url = f"sqlite:///{tmp_path / 'survey.sqlite'}"
-    monkeypatch.setenv("SURVEY_BUNDLE", str(bundle.root))
-    monkeypatch.setenv("SURVEY_DB", url)
-    monkeypatch.delenv("SURVEY_ADMIN_PASSWORD", raising=False)
-    yield url
-    st.cache_resource.clear()
-
-
 def started(secrets: dict | None = None) -> AppTest:
     """An AppTest past consent and instructions, on the first item."""
     at = AppTest.from_file(APP, default_timeout=30)

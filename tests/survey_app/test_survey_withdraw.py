@@ -12,35 +12,18 @@ from streamlit.testing.v1 import AppTest
 import survey_app
 from pipeline.cli.main import main
 from pipeline.common.errors import InputError
-from survey_app.bundle import BuildConfig, Item, build_bundle
+from survey_app.bundle import BuildConfig, build_bundle
 from survey_app.demo import make_demo_trials
 from survey_app.storage import WITHDRAWAL_COLUMNS, open_store
+from survey_items import complete, make_items
 
 APP = str(Path(survey_app.__file__).with_name("app.py"))
-
-
-def make_items(n_shape: int, n_attention: int) -> list[Item]:
-    """Items for the store alone (no images needed): ids 's...' for shapes, 'a...' for checks."""
-    items = [Item(id=f"s{i:011x}", image=f"s{i}.png", shape="X", prompt="a shape", source=("pipeline", "oracle")[i % 2],
-                  trial=f"/trials/t{i}") for i in range(n_shape)]
-    return items + [Item(id=f"a{i:011x}", image=f"a{i}.png", shape="X", prompt="", source="attention-check",
-                         trial="", kind="attention", expected=2, instruction="choose 2") for i in range(n_attention)]
-
-
-def complete(store, rater: str) -> None:
-    """The rater answers every assigned item (attention checks as asked) and finishes."""
-    expected = {it.id: it.expected for it in store.items() if it.kind == "attention"}
-    for item in store.order(rater):
-        store.mark_shown(rater, item)
-        v = expected.get(item, 4)
-        store.answer_item(rater, item, {"prompt": v, "quality": v})
-    store.finish(rater)
 
 
 @pytest.fixture
 def store(tmp_path):
     s = open_store(f"sqlite:///{tmp_path / 'w.sqlite'}", create=True)
-    s.load_items(make_items(5, 1), bundle_seed=3, bundle_config={"items_per_rater": 3})
+    s.load_items(make_items(5, 1, shapes=("X",), expected=2), bundle_seed=3, bundle_config={"items_per_rater": 3})
     yield s
     s.dispose()
 
