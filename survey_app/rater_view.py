@@ -12,6 +12,7 @@ A value the page did not offer (a tampered request) is refused: nothing is store
 from __future__ import annotations
 
 import html
+import logging
 import json
 import uuid
 
@@ -22,7 +23,10 @@ from pipeline.trial.ratings import QUESTION_TEXT, QUESTIONS, SCALE, SCALE_ENDS
 
 from .context import get_bundle, get_store, image_bytes
 from .crowd import PLATFORM_PARAMS, Arrival, completion, platform_name, read_arrival
+from .rerun_guard import RerunLimit, over_limit
 from .settings import load_settings
+
+LOG = logging.getLogger(__name__)
 
 QUERY_KEY = "rater"
 VISIT_KEY = "survey_visit"  # this browser session's visit id (made once per session)
@@ -153,9 +157,11 @@ please do as they say.
 The address in your browser now holds your personal code. Bookmark it to finish later.
 """
     )
-    if st.button("Begin", type="primary"):
-        st.session_state["instructions_seen"] = True
-        st.rerun()
+    st.button("Begin", type="primary", on_click=_begin)  # a callback: the next run shows the first item
+
+
+def _begin() -> None:
+    st.session_state["instructions_seen"] = True
 
 
 def thanks_page() -> None:
@@ -342,6 +348,12 @@ def arrival_page(store, bundle) -> None:
 def render() -> None:
     """The rater page: picks the step from the URL's rater token and what the database holds."""
     st.html(CSS)
+    if over_limit(st.session_state):  # a rerun loop, whatever started it, ends here
+        LOG.warning("survey: a session ran more than %d times in %.0f s; its page stopped", RerunLimit().runs,
+                    RerunLimit().window_s)
+        st.warning("This page reloaded itself too often and has paused. Reload the page to go on; your "
+                   "answers so far are saved.")
+        st.stop()
     settings = load_settings()
     store, bundle = get_store(settings), get_bundle(settings)
     rater_id = st.query_params.get(QUERY_KEY)
