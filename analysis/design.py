@@ -97,11 +97,17 @@ def summarise(design, ratings=None, *, design_path: str | Path = "design", ratin
     ratings row, since then the two files do not belong together.
     """
     if ratings is not None and len(ratings):
-        assigned = set(zip(design["rater_id"], design["item_id"]))
-        for n, (rater, item) in enumerate(zip(ratings["rater_id"], ratings["item_id"]), start=1):
-            if (rater, item) not in assigned:
-                raise InputError(f"{ratings_path}: row {n}: rater {rater!r} answered item {item!r}, which "
-                                 f"{design_path} does not assign to them")
+        import pandas as pd
+
+        assigned = pd.MultiIndex.from_arrays([design["rater_id"], design["item_id"]])
+        answered = pd.MultiIndex.from_arrays([ratings["rater_id"], ratings["item_id"]])
+        bad = ~answered.isin(assigned)
+        if bad.any():
+            k = int(bad.nonzero()[0][0])
+            rater, item = ratings["rater_id"].iloc[k], ratings["item_id"].iloc[k]
+            row = int(ratings.index[k]) + 1  # load_ratings keeps each row's place in the file
+            raise InputError(f"{ratings_path}: row {row}: rater {rater!r} answered item {item!r}, which "
+                             f"{design_path} does not assign to them")
     live = design[design["status"].ne("released")]
     per_rater = design.groupby("rater_id").size()
     per_item = live.groupby("item_id").size().reindex(sorted(set(design["item_id"])), fill_value=0)

@@ -114,3 +114,16 @@ def test_report_states_the_design_found_beside_the_ratings(tmp_path):
     assert "Design: incomplete, each of 4 raters was assigned 3 of 6 items" in report
     config = json.loads((out / "config.json").read_text())
     assert config["inputs"]["design"]["path"] == str(d) and "--design" in config["command"]
+
+
+def test_the_unassigned_answer_is_named_by_its_row_in_the_file(tmp_path):
+    from analysis.ratings import load_ratings
+
+    r, d = balanced_design(tmp_path)
+    df = pd.read_csv(r)
+    first_attention = int(df.index[df["source"] == "attention-check"][0])
+    df.loc[len(df)] = ["r0", "i5", "prompt", 4, "X", "pipeline"]  # after attention rows, which are dropped
+    df.to_csv(r, index=False)
+    assert first_attention < len(df) - 1
+    with pytest.raises(InputError, match=rf"row {len(df)}: rater 'r0' answered item 'i5'"):
+        summarise(load_design(d), load_ratings(r), design_path=d, ratings_path=r)
