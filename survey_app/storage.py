@@ -159,6 +159,11 @@ def redact_url(url: str) -> str:
         return url
 
 
+def _stored_rater_id(rater_id: object) -> bool:
+    """Whether ``rater_id`` looks like any stored rater id (a cheap refusal before a query)."""
+    return isinstance(rater_id, str) and ANY_RATER_ID_RE.fullmatch(rater_id) is not None
+
+
 def check_rater_id(rater_id: str) -> str:
     """``rater_id`` if it is 4..64 characters of letters, digits, '-' or '_'; otherwise an InputError."""
     if not isinstance(rater_id, str) or not RATER_ID_RE.fullmatch(rater_id):
@@ -514,7 +519,7 @@ class SurveyStore:
 
     def has_rater(self, rater_id: str) -> bool:
         """Whether ``rater_id`` is registered and has not withdrawn (a withdrawn rater's link stops working)."""
-        if not isinstance(rater_id, str) or not ANY_RATER_ID_RE.fullmatch(rater_id):
+        if not _stored_rater_id(rater_id):
             return False
         with self.engine.connect() as conn:
             r = conn.execute(select(raters_t.c.withdrawn_at).where(raters_t.c.rater_id == rater_id)).first()
@@ -523,7 +528,7 @@ class SurveyStore:
     def rater_info(self, rater_id: str) -> dict | None:
         """What is recorded about one rater (rater_id, platform, study_id, session_id, created_at,
         finished_at, withdrawn_at, attention_passed), or None for an unknown id."""
-        if not isinstance(rater_id, str) or not ANY_RATER_ID_RE.fullmatch(rater_id):
+        if not _stored_rater_id(rater_id):
             return None
         with self.engine.connect() as conn:
             r = conn.execute(select(raters_t).where(raters_t.c.rater_id == rater_id)).first()
@@ -535,9 +540,12 @@ class SurveyStore:
                     withdrawn_at=r.withdrawn_at, attention_passed=attention.get(r.rater_id))
 
     def is_withdrawn(self, rater_id: str) -> bool:
-        """Whether this rater withdrew (False for an unknown id)."""
-        info = self.rater_info(rater_id)
-        return bool(info and info["withdrawn_at"])
+        """Whether this rater withdrew (False for an unknown id). Read on every page run: one column."""
+        if not _stored_rater_id(rater_id):
+            return False
+        with self.engine.connect() as conn:
+            r = conn.execute(select(raters_t.c.withdrawn_at).where(raters_t.c.rater_id == rater_id)).first()
+        return r is not None and r.withdrawn_at is not None
 
     def order(self, rater_id: str) -> list[str]:
         """The item ids in the order recorded for this rater."""
@@ -580,7 +588,7 @@ class SurveyStore:
         answers removed. Nobody else's rows change. An unknown rater, or one who already withdrew,
         is an InputError."""
         reason, by = _check_text("reason", reason, MAX_REASON_LEN), _check_text("by", by, 64)
-        if not isinstance(rater_id, str) or not ANY_RATER_ID_RE.fullmatch(rater_id):
+        if not _stored_rater_id(rater_id):
             raise InputError("unknown rater", field="rater_id", value=rater_id)
         for attempt in range(3):
             try:
