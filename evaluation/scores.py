@@ -163,6 +163,7 @@ class TrialScorer:
         self._clip = None
         self._pointclip = None
         self._llm: tuple[Any, str | None] | None = None
+        self._options: dict[str, Any] = {}  # score name -> its settings, parsed once
         self._warned = False
 
     # --- models, loaded lazily ---------------------------------------------------------------
@@ -196,7 +197,9 @@ class TrialScorer:
 
     def options(self, score_name: str):
         """The settings of a score that declares its own (Score.options), as this scorer's config gives them."""
-        return score_options(score_name, self.cfg.options.get(score_name))
+        if score_name not in self._options:
+            self._options[score_name] = score_options(score_name, self.cfg.options.get(score_name))
+        return self._options[score_name]
 
     def llm_backend(self) -> tuple[Any, str | None]:
         if self._llm is None:
