@@ -79,12 +79,19 @@ def _fake_episode(cfg, e):
             "refused": np.int64(0)}
 
 
-def test_collection_resumes_where_it_stopped(tmp_path):
-    calls = []
+def _recording_episodes():
+    """(episodes run, an episode_fn making fake episodes that records each episode index it is given)."""
+    seen: list[int] = []
 
     def fn(cfg, e):
-        calls.append(e)
+        seen.append(e)
         return _fake_episode(cfg, e)
+
+    return seen, fn
+
+
+def test_collection_resumes_where_it_stopped(tmp_path):
+    calls, fn = _recording_episodes()
 
     cfg = gd.CollectConfig(n=6, grasps_per_shape=2)
     s1 = gd.collect(cfg, tmp_path, progress=False, episode_fn=fn)
@@ -180,11 +187,7 @@ def test_stack_pairs_validate_shapes():
 
 
 def test_collection_parts_split_the_episodes(tmp_path):
-    done = []
-
-    def fn(cfg, e):
-        done.append(e)
-        return _fake_episode(cfg, e)
+    done, fn = _recording_episodes()
 
     cfg = gd.CollectConfig(n=10, grasps_per_shape=2)
     a = gd.collect(cfg, tmp_path, progress=False, part=(0, 2), episode_fn=fn)

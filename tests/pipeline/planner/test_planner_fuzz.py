@@ -78,16 +78,22 @@ def hostile_text(rng: np.random.Generator, role: str) -> str:
     return text
 
 
-def test_thousand_hostile_texts_through_ask():
-    rng = np.random.default_rng(1234)
-    backend = ScriptedBackend(lambda req, msgs: hostile_text(rng, req.role), max_retries=1)
-    n_plans = 0
-    while backend.calls < 1000:
-        p = plan(PROMPTS[n_plans % len(PROMPTS)], backend, PlannerConfig(max_iterations=6))
-        n_plans += 1
+def plan_until(backend, calls: int, *, max_iterations: int) -> None:
+    """Plan the prompts in turn until ``backend`` has answered ``calls`` requests; every plan must hold
+    gravity-valid integer cells in the grid and serialise as strict JSON."""
+    n = 0
+    while backend.calls < calls:
+        p = plan(PROMPTS[n % len(PROMPTS)], backend, PlannerConfig(max_iterations=max_iterations))
+        n += 1
         assert gravity_valid(p["cells"])
         assert all(isinstance(v, int) and 0 <= v <= 4 for c in p["cells"] for v in c)
         json.dumps(p, allow_nan=False)
+
+
+def test_thousand_hostile_texts_through_ask():
+    rng = np.random.default_rng(1234)
+    backend = ScriptedBackend(lambda req, msgs: hostile_text(rng, req.role), max_retries=1)
+    plan_until(backend, 1000, max_iterations=6)
     assert backend.calls >= 1000
 
 
@@ -108,10 +114,4 @@ class Unvalidated(LLMBackend):
 
 def test_thousand_hostile_values_past_validation():
     backend = Unvalidated(seed=99)
-    n = 0
-    while backend.calls < 1000:
-        p = plan(PROMPTS[n % len(PROMPTS)], backend, PlannerConfig(max_iterations=8))
-        n += 1
-        assert gravity_valid(p["cells"])
-        assert all(isinstance(v, int) and 0 <= v <= 4 for c in p["cells"] for v in c)
-        json.dumps(p, allow_nan=False)
+    plan_until(backend, 1000, max_iterations=8)
