@@ -73,10 +73,8 @@ def _row_loop_baseline(path: Path) -> None:
 
 def _report_inputs(root: Path) -> tuple[Path, list[str]]:
     import json
-    import sys
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "helpers"))
-    from report_inputs import scores_json  # the test suite's schema-true synthetic scores
+    from evaluation.synthetic import scores_json  # schema-true synthetic scores.json
 
     from pipeline.trial.ratings import PAPER_SHAPES
 

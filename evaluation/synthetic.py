@@ -1,4 +1,4 @@
-"""Small synthetic trial directories for tests and benchmarks (not a simulator).
+"""Small synthetic trial directories and scores.json files for tests and benchmarks (not a simulator).
 
 Each step's cloud is a seeded ellipsoid of clay that grows taller step by step; its images are the
 points splatted orthographically (z up) onto a white canvas. Written with the project's TrialWriter,
@@ -85,3 +85,28 @@ def make_synthetic_trial(root: str | Path, *, shape: str = "column", steps: int 
         write_json(Path(root) / "trial.json", {**meta, "goal": "goal.ply"})
     w.set_status("done")
     return Path(root)
+
+
+# --- scores.json per the evaluation schema, without scoring anything (report tests and benchmarks) ---
+SCORE_TEMPLATES = ("a {shape} shape in clay", "{shape}")
+
+
+def scores_json(trial: str, shape: str, source: str, seed: int, clip: float, llm: int, *, n_steps: int = 6,
+                slope: float = 0.002) -> dict:
+    """A scores.json per the evaluation schema, with CLIP/PointCLIP trajectories rising by ``slope``."""
+    rng = np.random.default_rng(seed)
+
+    def block(base):
+        steps = [{"step": i, "scores": {t: float(base + slope * i + rng.normal(0, 0.001)) for t in SCORE_TEMPLATES}}
+                 for i in range(n_steps)]
+        steps.append({"step": "final", "scores": dict(steps[-1]["scores"])})
+        return {"available": True, "reason": None, "model": "ViT-B-32", "pretrained": "random-test",
+                "camera": "iso", "templates": list(SCORE_TEMPLATES), "steps": steps}
+
+    return {"trial": trial, "prompt": f"a {shape}", "shape": shape, "source": source, "seed": seed,
+            "summary": {"clip": clip, "pointclip": None, "llm": llm, "cd": 0.01, "emd": None, "hd": None,
+                        "iou": None},
+            "clip": block(clip - slope * n_steps), "pointclip": block(0.1),
+            "fits": [], "llm_rating": {"available": True, "backend": "fake", "rating": llm, "reason": None,
+                                       "attempts": 1},
+            "geometry": None, "config": {}, "versions": {}, "scored_at": "2026-01-01T00:00:00+00:00"}

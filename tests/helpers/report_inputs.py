@@ -1,5 +1,6 @@
 """Synthetic report inputs for the analysis tests: scores.json files per the evaluation schema (CLIP and
-PointCLIP trajectories rising by a known slope) in trial folders, and a ratings CSV with known values."""
+PointCLIP trajectories rising by a known slope; evaluation.synthetic.scores_json) in trial folders, and a
+ratings CSV with known values."""
 
 from __future__ import annotations
 
@@ -9,29 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from evaluation.synthetic import SCORE_TEMPLATES as TEMPLATES, scores_json  # noqa: F401 (re-exported)
+
 SHAPES = ("X", "line", "flower")
-TEMPLATES = ("a {shape} shape in clay", "{shape}")
-
-
-def scores_json(trial: str, shape: str, source: str, seed: int, clip: float, llm: int, *, n_steps: int = 6,
-                slope: float = 0.002) -> dict:
-    """A scores.json per the evaluation schema, with CLIP/PointCLIP trajectories rising by ``slope``."""
-    rng = np.random.default_rng(seed)
-
-    def block(base):
-        steps = [{"step": i, "scores": {t: float(base + slope * i + rng.normal(0, 0.001)) for t in TEMPLATES}}
-                 for i in range(n_steps)]
-        steps.append({"step": "final", "scores": dict(steps[-1]["scores"])})
-        return {"available": True, "reason": None, "model": "ViT-B-32", "pretrained": "random-test",
-                "camera": "iso", "templates": list(TEMPLATES), "steps": steps}
-
-    return {"trial": trial, "prompt": f"a {shape}", "shape": shape, "source": source, "seed": seed,
-            "summary": {"clip": clip, "pointclip": None, "llm": llm, "cd": 0.01, "emd": None, "hd": None,
-                        "iou": None},
-            "clip": block(clip - slope * n_steps), "pointclip": block(0.1),
-            "fits": [], "llm_rating": {"available": True, "backend": "fake", "rating": llm, "reason": None,
-                                       "attempts": 1},
-            "geometry": None, "config": {}, "versions": {}, "scored_at": "2026-01-01T00:00:00+00:00"}
 
 
 def make_inputs(root: Path, n_raters: int = 6) -> tuple[list[str], Path, dict]:
