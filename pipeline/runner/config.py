@@ -28,6 +28,9 @@ class TrialConfig:
     # pipeline: grasps from the action 'model', from the geometric 'rule' (a baseline), or 'model_or_rule': the
     # model's grasp, and the rule's where the grasp check rejects the model's (each step records which)
     grasps: str = "model_or_rule"
+    # pipeline: try each candidate action on a simulated copy of the perceived clay (the trial's preset) and make
+    # the one that brings it closest to the sub-goal (pipeline.subgoal.effect_model); False: the geometric check alone
+    effect_model: bool = True
     goal_file: str | None = None  # a user's goal cloud (.ply/.npy/.npz) for goal.ply instead of the smooth goal
     max_refine_steps: int = 24  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
     max_failed_subgoals: int = 2  # sub-goal requests that fail every retry before the trial fails

@@ -8,6 +8,7 @@ observe, until the sub-goal role says done or ``max_refine_steps``.
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -65,6 +66,7 @@ def get_plan(cfg: TrialConfig, writer: TrialWriter, backend, timings: Timings) -
     return result
 
 
+PRESS_DEEPER = 0.003  # m: with the effect model, the press rule's press is also tried this much lower
 MAX_SUBGOAL_ASKS = 3  # sub-goal requests per iteration while the robot cannot make what is proposed
 
 
@@ -74,10 +76,11 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
     from pipeline.geometry.modify import apply_modification
     from pipeline.subgoal import generate_subgoal
     from pipeline.roles.forms import PromptDoesNotFit
-    from pipeline.subgoal.grasp_check import OPEN_WIDTH, PLATE, check_grasp
+    from pipeline.subgoal.grasp_check import OPEN_WIDTH, PLATE, check_grasp, squeeze_whole_run
     from pipeline.subgoal.grasp_rule import grasp_for
     from pipeline.subgoal.press_rule import press_for_flatten
     from pipeline.subgoal.search import expected_effect
+    from pipeline.world.base import PRESS_BOUNDS, Press, wrap_rz
     from pipeline.world.limits import clamp_grasp, world_limits
 
     from .goal import trial_goal
@@ -101,16 +104,65 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             predictor = GraspPredictor.from_checkpoint(cfg.action_model)
         return predictor
 
-    def action_for(mod, clusters) -> tuple[object, dict]:
-        """The action for one modification (a press for 'flatten' where the world can press, else a checked
-        grasp from the source ``cfg.grasps`` names), or (None, why) when no grasp can make the change."""
+    shape_goal = None
+
+    def shape_target() -> np.ndarray:
+        """The prior's smooth shape (pipeline.prior.goal) for the planned cells, its visible surface aligned to
+        the clay as perceived now (pipeline.prior.align): what the effect model's predictions are scored on."""
+        nonlocal shape_goal
+        from pipeline.prior.align import align_template
+        from pipeline.prior.goal import goal_for
+
+        if shape_goal is None:
+            shape_goal = goal_for(cfg.prompt, plan["cells"], prior=cfg.prior, seed=cfg.seed)
+        return align_template(shape_goal.surface, clay)[0]
+
+    apart: dict = {}  # why the effect model is not used at this iteration, by iteration
+
+    def pieces_apart(view) -> str | None:
+        """Why the effect model is not used now, or None: while the perceived clay (the reasoner's view of it,
+        ``view`` (K, L, 3), as the rule reasoner counts its pieces) is in more pieces than the shape, the
+        model's fill, which closes gaps narrower than its dilation, cannot judge a join."""
+        from pipeline.subgoal.search import PieceCounter
+
+        target = shape_target()
+        have, want = PieceCounter(view)(view), PieceCounter(target)(target)
+        if have <= want:
+            return None
+        return (f"not used: the clay is in {have} pieces, the shape in {want} (the model's fill closes the gaps "
+                f"between them); the geometric check alone")
+
+    model = None  # the effect model (pipeline.subgoal.effect_model), loaded on the first sub-goal
+
+    def effect_model():
+        nonlocal model
+        if model is None and cfg.effect_model:
+            from pipeline.subgoal.effect_model import EffectModel
+            from pipeline.world.config import load_preset
+
+            ppb = load_preset(cfg.preset, dict(cfg.world)).particles_per_ball
+            model = EffectModel(load_preset(cfg.preset, dict(cfg.world)), len(plan["cells"]) * ppb, seed=cfg.seed)
+        return model
+
+    def candidates_for(mod, clusters) -> tuple[list[tuple[object, dict]], list[dict]]:
+        """The actions that could make one modification (presses for 'flatten' where the world can press;
+        else grasps from the sources ``cfg.grasps`` names that pass the geometric check), and the rejected."""
         goal = apply_modification(clusters, mod)
         c = int(mod.cluster)
         if mod.function == "flatten" and rec.world.can_press:
-            return press_for_flatten(clusters, goal, c, clay=clay), {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}
+            press = press_for_flatten(clusters, goal, c, clay=clay)
+            out = [(press, {"chosen_by": "press rule (pipeline.subgoal.press_rule)"})]
+            if effect_model() is not None:  # the pad turned a quarter, and deeper: the model tells which is better
+                for turn, deeper in ((1, 0.0), (0, PRESS_DEEPER), (1, PRESS_DEEPER)):
+                    z = max(press.z - deeper, PRESS_BOUNDS["z"][0])
+                    alt = Press(press.x, press.y, z, wrap_rz(press.rz + turn * math.pi / 2))
+                    what = ", ".join(w for w in ("pad turned 90 degrees" if turn else "",
+                                                 f"{deeper * 1000:.0f} mm deeper" if deeper else "") if w)
+                    out.append((alt, {"chosen_by": f"press rule, {what} (pipeline.subgoal.press_rule)"}))
+            return out, []
         # checked against what the change asks of the clay (volume kept: a lengthening narrows it across)
         effect = expected_effect(clusters[c], mod)
-        tried: list[dict] = []
+        out, tried = [], []
         for source in (("model", "rule") if cfg.grasps == "model_or_rule" else (cfg.grasps,)):
             with timings.stage("action_model" if source == "model" else "grasp_rule"):
                 if source == "rule":
@@ -118,12 +170,64 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 else:
                     grasp, by = grasp_model().predict_grasp(clusters, goal, c), "action model"
                 grasp = clamp_grasp(grasp, limits)[0]
-            why = check_grasp(grasp, clusters[c], effect, clay=clay, plate=plate, open_width=open_width)
+            # with the effect model, the model judges what the plates sweep around the cluster
+            judged = effect_model() is not None and not apart.get("now")
+            why = check_grasp(grasp, clusters[c], effect, clay=None if judged else clay, plate=plate,
+                              open_width=open_width)
             if why is None:
-                info = {"chosen_by": f"{by} (checked: pipeline.subgoal.grasp_check)"}
-                return grasp, ({**info, "rejected_grasps": tried} if tried else info)
-            tried.append({"grasp": grasp.to_dict(), "chosen_by": by, "reason": why})
-        return None, {**tried[-1], "rejected_grasps": tried} if len(tried) > 1 else tried[-1]
+                out.append((grasp, {"chosen_by": f"{by} (checked: pipeline.subgoal.grasp_check)"}))
+                if not judged:
+                    break  # without the model the first grasp that passes the check is taken
+                whole = squeeze_whole_run(grasp, clusters[c], clay, plate=plate, open_width=open_width)
+                if whole is not None:  # the same squeeze on all the clay between the plates (a tower's layer)
+                    out.append((clamp_grasp(whole, limits)[0],
+                                {"chosen_by": f"{by}, widened to the clay the plates sweep "
+                                              "(pipeline.subgoal.grasp_check.squeeze_whole_run)"}))
+            else:
+                tried.append({"grasp": grasp.to_dict(), "chosen_by": by, "reason": why})
+        return out, tried
+
+    def action_for(mod, clusters, step: int) -> tuple[object, dict]:
+        """The action for one modification, or (None, why) when none can make the change: without the effect
+        model the first candidate that passes the geometric check; with it, the candidate the model predicts
+        brings the clay closest to the sub-goal, if that is closer by MIN_GAIN."""
+        out, tried = candidates_for(mod, clusters)
+        if not out:
+            return None, ({**tried[-1], "rejected_grasps": tried} if len(tried) > 1 else tried[-1])
+        m = effect_model()
+        why_not = apart.get("now") if m is not None else None
+        if m is None or why_not:
+            action, info = out[0]
+            info = {**info, **({"effect_model": why_not} if why_not else {})}
+            return action, ({**info, "rejected_grasps": tried} if tried else info)
+        from pipeline.common.errors import InputError as _Refused
+        from pipeline.subgoal.effect_model import MIN_GAIN
+        from pipeline.world.sim import SimulationDiverged
+
+        with timings.stage("effect_model"):
+            if m.loaded_step != step:
+                m.load(clay, step)
+            if not m.ready:
+                action, info = out[0]  # the shell leaked: the geometric check alone
+                return action, {**info, "effect_model": f"unavailable: the perceived shell filled "
+                                                        f"{m.filled_share:.0%} of the clay's volume"}
+            scored = []
+            for action, info in out:
+                try:
+                    scored.append((m.score(action, shape_target()), action, info))
+                except (_Refused, SimulationDiverged) as e:
+                    tried.append({"action": action.to_dict(), "chosen_by": info["chosen_by"],
+                                  "reason": f"the effect model could not simulate it: {e}"})
+        if not scored:
+            return None, {**tried[-1], "rejected_grasps": tried}
+        best = min(scored, key=lambda t: t[0].after)
+        predictions = [{"chosen_by": i["chosen_by"], **s.to_dict()} for s, _, i in scored]
+        if best[0].gain < MIN_GAIN:
+            return None, {"chosen_by": best[2]["chosen_by"], "action": best[1].to_dict(),
+                          "reason": f"the effect model predicts no candidate brings the clay closer to the shape "
+                                    f"(best {best[0].before * 1000:.2f} -> {best[0].after * 1000:.2f} mm)",
+                          "effect_model": predictions}
+        return best[1], {**best[2], "effect_model": predictions, **({"rejected_grasps": tried} if tried else {})}
 
     last: dict = {}  # the modification acted on at the previous iteration, its sub-goal cluster and distance
 
@@ -132,6 +236,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         per = obs.perceived
         clusters = np.asarray(per.clusters)
         clay = np.asarray(per.clay)
+        apart["now"] = pieces_apart(np.asarray(per.clusters_llm)) if cfg.effect_model else None
         unavailable: list[dict] = []
         rejected: list[dict] = []
         if last:  # an action that left its cluster no closer to its sub-goal is not asked for again at once
@@ -154,7 +259,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 why = sub.reply.get("answer_reason") or "no modification proposed"
                 return Decision("done", reason=why, details={"rejected": rejected})
             for mod in sub.modifications:
-                action, info = action_for(mod, clusters)
+                action, info = action_for(mod, clusters, it)
                 if action is None:
                     unavailable.append(mod.to_dict())
                     rejected.append({"modification": mod.to_dict(), **info})

@@ -105,3 +105,27 @@ def check_grasp(grasp: Grasp, state: np.ndarray, goal: np.ndarray, clay: np.ndar
             return (f"the plates would sweep {(run[1] - run[0]) * 1000:.1f} mm of clay along the closing axis, "
                     f"the cluster is {float(np.ptp(t)) * 1000:.1f} mm: the squeeze would move the clay around it")
     return None
+
+
+WHOLE_RUN_SHARE = (0.6, 0.95)  # a widened squeeze closes to this range of the swept run's width
+
+
+def squeeze_whole_run(grasp: Grasp, state: np.ndarray, clay: np.ndarray | None, plate: tuple[float, float] = PLATE,
+                      open_width: float = OPEN_WIDTH) -> Grasp | None:
+    """The squeeze ``grasp`` of cluster ``state`` (P, 3) widened to all the clay (M, 3) its plates sweep: centred
+    on the swept run (``swept_extent``), closing it by the share the grasp closes the cluster (its d over the
+    cluster's extent along the closing axis, within WHOLE_RUN_SHARE); None where the plates sweep no more than
+    the cluster plus ISOLATION_MARGIN (the grasp itself is that squeeze). A tower's layer is one such run: a
+    sculptor narrows the layer, not one flank of it."""
+    if clay is None or not len(clay):
+        return None
+    run = swept_extent(clay, grasp, plate, open_width)
+    axis = np.array([math.cos(grasp.rz), math.sin(grasp.rz)])
+    t = (np.asarray(state, np.float64)[:, :2] - np.array([grasp.x, grasp.y])) @ axis
+    extent = float(np.ptp(t))
+    if run is None or extent <= 0 or (run[1] - run[0]) <= extent + ISOLATION_MARGIN:
+        return None
+    share = float(np.clip(grasp.d / extent, *WHOLE_RUN_SHARE))
+    mid = 0.5 * (run[0] + run[1])
+    return Grasp(x=float(grasp.x + mid * axis[0]), y=float(grasp.y + mid * axis[1]), z=grasp.z, rz=grasp.rz,
+                 d=share * (run[1] - run[0]))

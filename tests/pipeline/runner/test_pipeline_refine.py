@@ -119,7 +119,7 @@ def test_a_grasp_that_cannot_make_the_change_is_not_executed_and_the_reasoner_is
     # the model's grasp closes along x, where the sub-goal narrows the cluster along y
     _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, 0.01,
                                             0.8 * float(np.ptp(c[:, 0]))))
-    meta = run_trial(_cfg(checkpoint, max_refine_steps=1, grasps="model"), tmp_path / "t")
+    meta = run_trial(_cfg(checkpoint, effect_model=False, max_refine_steps=1, grasps="model"), tmp_path / "t")
     assert meta["status"] == "done"
     r = TrialReader(tmp_path / "t")
     assert [s.action["kind"] for s in r.steps()] == ["place"] * 4  # nothing executed
@@ -139,7 +139,7 @@ def test_model_or_rule_executes_the_rules_grasp_where_the_models_is_rejected(
     _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, 0.01,
                                             0.8 * float(np.ptp(c[:, 0]))))  # wrong axis: rejected
     assert TrialConfig.grasps == "model_or_rule"
-    meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
+    meta = run_trial(_cfg(checkpoint, effect_model=False, max_refine_steps=1), tmp_path / "t")
     assert meta["status"] == "done"
     last = TrialReader(tmp_path / "t").steps()[-1]
     assert last.action["kind"] == "grasp" and last.action["chosen_by"].startswith("grasp rule")
@@ -152,7 +152,7 @@ def test_a_grasp_that_makes_the_change_is_executed(script_subgoals, tmp_path, mo
     script_subgoals(THIN, retries=0)
     _predictor(monkeypatch, lambda c: Grasp(float(c[:, 0].mean()), float(c[:, 1].mean()), 0.0101, math.pi / 2 - 0.01,
                                             0.8 * float(np.ptp(c[:, 1]))))
-    meta = run_trial(_cfg(checkpoint, max_refine_steps=1), tmp_path / "t")
+    meta = run_trial(_cfg(checkpoint, effect_model=False, max_refine_steps=1), tmp_path / "t")
     assert meta["status"] == "done"
     last = TrialReader(tmp_path / "t").steps()[-1]
     assert last.action["kind"] == "grasp" and last.action["chosen_by"].startswith("action model")
@@ -329,9 +329,26 @@ def test_grasp_rule_closes_where_the_modification_narrows_the_cluster(mod, axis)
     assert check_grasp(g, state, expected_effect(state, m)) is None  # the rule's grasp passes the check
 
 
+def test_with_the_effect_model_the_executed_action_is_the_one_it_predicts_best(script_subgoals, tmp_path):
+    script_subgoals(THIN, retries=0)
+    meta = run_trial(_cfg(None, grasps="rule", action_model=None, max_refine_steps=1), tmp_path / "t")
+    assert meta["status"] == "done"
+    r = TrialReader(tmp_path / "t")
+    last = r.steps()[-1].action
+    if last["kind"] == "grasp":  # executed: the best of the candidates the model tried, each recorded
+        preds = last["effect_model"]
+        assert len(preds) >= 1 and all({"before_mm", "after_mm", "gain_pct", "chosen_by"} <= set(p) for p in preds)
+        best = min(preds, key=lambda p: p["after_mm"])
+        assert last["chosen_by"] == best["chosen_by"] and best["gain_pct"] >= 100 * 0.002
+    else:  # none predicted to help: each rejection says so, with the predictions
+        rejected = [e for e in r.events() if e["kind"] == "action_rejected"]
+        assert rejected and all("effect model predicts" in e["reason"] and e["effect_model"] for e in rejected)
+    assert TrialConfig().effect_model is True
+
+
 def test_pipeline_with_rule_grasps_needs_no_model(tmp_path, script_subgoals):
     script_subgoals(THIN, retries=0)
-    cfg = _cfg(None, grasps="rule", action_model=None, max_refine_steps=1)
+    cfg = _cfg(None, grasps="rule", action_model=None, effect_model=False, max_refine_steps=1)
     meta = run_trial(cfg, tmp_path / "t")
     assert meta["status"] == "done"
     last = TrialReader(tmp_path / "t").steps()[-1]
@@ -346,7 +363,7 @@ def test_a_modification_whose_action_did_not_help_is_not_asked_for_again_at_once
 
     made = script_subgoals(THIN, retries=0)
     monkeypatch.setattr(distances, "chamfer", lambda a, b, *k, **kw: 0.004)  # no action brings anything closer
-    meta = run_trial(_cfg(None, grasps="rule", action_model=None, max_refine_steps=2), tmp_path / "t")
+    meta = run_trial(_cfg(None, grasps="rule", action_model=None, effect_model=False, max_refine_steps=2), tmp_path / "t")
     assert meta["status"] == "done"
     r = TrialReader(tmp_path / "t")
     (ineffective,) = [e for e in r.events() if e["kind"] == "modification_ineffective"]

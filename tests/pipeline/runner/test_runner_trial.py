@@ -108,13 +108,15 @@ def _digest(trial: Path) -> dict:
     return out
 
 
-def test_resume_after_kill_mid_refinement_equals_uninterrupted(script_subgoals, tmp_path, checkpoint):
+@pytest.mark.parametrize("effect_model", [False, True])
+def test_resume_after_kill_mid_refinement_equals_uninterrupted(script_subgoals, tmp_path, checkpoint, effect_model):
     script_subgoals(FLATTEN)
-    cfg = _pipeline_cfg(checkpoint)
+    cfg = _pipeline_cfg(checkpoint, effect_model=effect_model)
     whole = run_trial(cfg, tmp_path / "whole")
     assert whole["status"] == "done"
     presses = [s for s in TrialReader(tmp_path / "whole").steps() if s.action["kind"] == "press"]
-    assert len(presses) == 2 and presses[0].index == 4  # 4 placements, then the refinement presses
+    # 4 placements, then the refinement presses (the effect model makes the second only if it predicts a gain)
+    assert len(presses) == (1 if effect_model else 2) and presses[0].index == 4
     assert presses[0].action["chosen_by"].startswith("press rule") and presses[0].action["world"]["contact"]
 
     def kill_after_first_press(i, info):
@@ -136,7 +138,7 @@ def test_resume_after_kill_mid_refinement_equals_uninterrupted(script_subgoals, 
     a, b = _digest(tmp_path / "whole"), _digest(tmp_path / "cut")
     assert sorted(a) == sorted(b)
     assert [k for k in a if a[k] != b[k]] == []  # bit for bit: clouds, clusters, images, actions
-    assert sum(k.endswith("cloud.ply") for k in a) == 7  # 6 steps and final/
+    assert sum(k.endswith("cloud.ply") for k in a) == 4 + len(presses) + 1  # the steps and final/
     ev = read_jsonl(tmp_path / "cut" / "events.jsonl")
     assert [e["kind"] for e in ev].count("trial_resumed") == 1
     assert [e["iteration"] for e in ev if e["kind"] == "refine"] == [0, 1]
@@ -234,12 +236,31 @@ def test_diverged_simulation_fails_the_trial_with_steps_intact(script_subgoals, 
 
     monkeypatch.setattr(SimWorld, "press", diverge)
     script_subgoals(FLATTEN)
-    meta = run_trial(_pipeline_cfg(checkpoint), tmp_path / "t")
+    # the world diverges (the effect model's copy would too, and reject the press without failing the trial)
+    meta = run_trial(_pipeline_cfg(checkpoint, effect_model=False), tmp_path / "t")
     assert meta["status"] == "failed" and meta["reason"].startswith("SimulationDiverged: particle velocities")
     r = TrialReader(tmp_path / "t")
     assert [s.index for s in r.steps()] == [0, 1, 2, 3]
     assert not (tmp_path / "t" / "steps" / "0004").exists()
     assert any(e["kind"] == "error" and "SimulationDiverged" in e["reason"] for e in r.events())
+
+
+def test_a_press_the_effect_model_cannot_simulate_is_rejected_and_the_trial_goes_on(script_subgoals, tmp_path,
+                                                                                   monkeypatch, checkpoint):
+    from pipeline.world.mpm import SimulationDiverged
+    from pipeline.world.sim import SimWorld
+
+    def diverge(self, action):
+        raise SimulationDiverged("particle velocities exceeded the bound (scripted)")
+
+    monkeypatch.setattr(SimWorld, "press", diverge)  # the model's copy diverges on every press
+    script_subgoals(FLATTEN)
+    meta = run_trial(_pipeline_cfg(checkpoint), tmp_path / "t")
+    assert meta["status"] == "done"
+    r = TrialReader(tmp_path / "t")
+    assert [s.action["kind"] for s in r.steps()] == ["place"] * 4  # nothing the model could not simulate was made
+    rejected = [e for e in r.events() if e["kind"] == "action_rejected"]
+    assert rejected and all("effect model could not simulate it" in e["reason"] for e in rejected)
 
 
 # --- bad input exits 2 with one line, and nothing is lost ----------------------------------------
