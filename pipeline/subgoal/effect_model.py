@@ -6,14 +6,15 @@ At each refinement step the perceived clay (the cameras' points, never the world
 into a solid with the clay's known volume (pipeline.perception.fill: the robot knows how much clay it
 placed), the solid becomes the particles of a model world (a SimWorld of the model's preset, at rest,
 settled under gravity), and each candidate action for the sub-goal is simulated on a copy of it. A
-candidate is scored by how close the model's clay comes to the sub-goal (all clusters, the modified one
-changed): the Chamfer distance from the sub-goal cloud to the model clay's visible surface
-(``visible_surface``), before and after. The pipeline executes the best candidate, or none where no
-candidate brings the model's clay closer to the sub-goal by ``min_gain`` of the distance: the
-sub-goal is then unavailable and the reasoner is asked for another.
+candidate is scored by the Chamfer distance from a target surface to the model clay's visible surface
+(``visible_surface``), before and after; the pipeline's target is the prior's shape aligned to the clay
+(what the rule reasoner's sub-goals aim at: a sub-goal cloud itself keeps x and y where a press spreads
+the clay, so every press scored worse than doing nothing against it). The pipeline executes the best
+candidate, or none where none is predicted closer by MIN_GAIN: the modification is then unavailable
+and the reasoner is asked for another.
 
 A robot plugs in the same way: its perception gives the points; the model is a simulator preset
-calibrated to its clay (``TrialConfig.effect_model`` names it, or '' for none: the geometric grasp
+calibrated to its clay (``TrialConfig.effect_model`` on: the trial's preset; off: the geometric grasp
 check alone).
 """
 
@@ -23,7 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-MIN_GAIN = 0.002  # a candidate must bring the model's clay closer to the sub-goal by this share of the distance
+# A candidate must bring the model's clay closer to the target by this share of the distance. Tried at `ci`,
+# seed 0 (BENCHMARKS.md `## shapes`): with the rule reasoner's 0.5% margin instead of its 2%, 0.2% let flower
+# and pyramid make 11 and 21 actions and end 3-4% closer (5 of 8 improved); 1% with the 0.5% margin kept
+# them (6%, 10%) but refused the line's second press and the column's first layer squeeze (6 of 8, median
+# 6.6%); 0.2% with the 2% margin: 6 of 8, median 7.1%.
+MIN_GAIN = 0.002
 SURFACE_VOXEL_SHARE = 1.0  # surface voxels: this many particle spacings
 
 

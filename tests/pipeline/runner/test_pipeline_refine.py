@@ -330,6 +330,8 @@ def test_grasp_rule_closes_where_the_modification_narrows_the_cluster(mod, axis)
 
 
 def test_with_the_effect_model_the_executed_action_is_the_one_it_predicts_best(script_subgoals, tmp_path):
+    from pipeline.subgoal.effect_model import MIN_GAIN
+
     script_subgoals(THIN, retries=0)
     meta = run_trial(_cfg(None, grasps="rule", action_model=None, max_refine_steps=1), tmp_path / "t")
     assert meta["status"] == "done"
@@ -339,7 +341,7 @@ def test_with_the_effect_model_the_executed_action_is_the_one_it_predicts_best(s
         preds = last["effect_model"]
         assert len(preds) >= 1 and all({"before_mm", "after_mm", "gain_pct", "chosen_by"} <= set(p) for p in preds)
         best = min(preds, key=lambda p: p["after_mm"])
-        assert last["chosen_by"] == best["chosen_by"] and best["gain_pct"] >= 100 * 0.002
+        assert last["chosen_by"] == best["chosen_by"] and best["gain_pct"] >= 100 * MIN_GAIN
     else:  # none predicted to help: each rejection says so, with the predictions
         rejected = [e for e in r.events() if e["kind"] == "action_rejected"]
         assert rejected and all("effect model predicts" in e["reason"] and e["effect_model"] for e in rejected)
