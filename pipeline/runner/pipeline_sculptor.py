@@ -117,20 +117,20 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             shape_goal = goal_for(cfg.prompt, plan["cells"], prior=cfg.prior, seed=cfg.seed)
         return align_template(shape_goal.surface, clay)[0]
 
-    apart: dict = {}  # why the effect model is not used at this iteration, by iteration
-
-    def pieces_apart(view) -> str | None:
+    def pieces_apart(view, target) -> str | None:
         """Why the effect model is not used now, or None: while the perceived clay (the reasoner's view of it,
-        ``view`` (K, L, 3), as the rule reasoner counts its pieces) is in more pieces than the shape, the
-        model's fill, which closes gaps narrower than its dilation, cannot judge a join."""
+        ``view`` (K, L, 3), as the rule reasoner counts its pieces) is in more pieces than the shape
+        (``target``), the model's fill, which closes gaps narrower than its dilation, cannot judge a join."""
         from pipeline.subgoal.search import PieceCounter
 
-        target = shape_target()
         have, want = PieceCounter(view)(view), PieceCounter(target)(target)
         if have <= want:
             return None
         return (f"not used: the clay is in {have} pieces, the shape in {want} (the model's fill closes the gaps "
                 f"between them); the geometric check alone")
+
+    # this iteration's: the shape target the model scores on, and why the model is not used (None: it is)
+    judging: dict = {"target": None, "not_used": None}
 
     model = None  # the effect model (pipeline.subgoal.effect_model), loaded on the first sub-goal
 
@@ -140,19 +140,24 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             from pipeline.subgoal.effect_model import EffectModel
             from pipeline.world.config import load_preset
 
-            ppb = load_preset(cfg.preset, dict(cfg.world)).particles_per_ball
-            model = EffectModel(load_preset(cfg.preset, dict(cfg.world)), len(plan["cells"]) * ppb, seed=cfg.seed)
+            world_cfg = load_preset(cfg.preset, dict(cfg.world))
+            model = EffectModel(world_cfg, len(plan["cells"]) * world_cfg.particles_per_ball, seed=cfg.seed)
         return model
+
+    def model_judges() -> bool:
+        return effect_model() is not None and not judging["not_used"]
 
     def candidates_for(mod, clusters) -> tuple[list[tuple[object, dict]], list[dict]]:
         """The actions that could make one modification (presses for 'flatten' where the world can press;
-        else grasps from the sources ``cfg.grasps`` names that pass the geometric check), and the rejected."""
+        else grasps from the sources ``cfg.grasps`` names that pass the geometric check), and the rejected;
+        where the effect model judges, the variants it chooses among as well."""
+        judged = model_judges()
         goal = apply_modification(clusters, mod)
         c = int(mod.cluster)
         if mod.function == "flatten" and rec.world.can_press:
             press = press_for_flatten(clusters, goal, c, clay=clay)
             out = [(press, {"chosen_by": "press rule (pipeline.subgoal.press_rule)"})]
-            if effect_model() is not None:  # the pad turned a quarter, and deeper: the model tells which is better
+            if judged:  # the pad turned a quarter, and deeper: the model tells which is better
                 for turn, deeper in ((1, 0.0), (0, PRESS_DEEPER), (1, PRESS_DEEPER)):
                     z = max(press.z - deeper, PRESS_BOUNDS["z"][0])
                     alt = Press(press.x, press.y, z, wrap_rz(press.rz + turn * math.pi / 2))
@@ -171,7 +176,6 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                     grasp, by = grasp_model().predict_grasp(clusters, goal, c), "action model"
                 grasp = clamp_grasp(grasp, limits)[0]
             # with the effect model, the model judges what the plates sweep around the cluster
-            judged = effect_model() is not None and not apart.get("now")
             why = check_grasp(grasp, clusters[c], effect, clay=None if judged else clay, plate=plate,
                               open_width=open_width)
             if why is None:
@@ -194,28 +198,27 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         out, tried = candidates_for(mod, clusters)
         if not out:
             return None, ({**tried[-1], "rejected_grasps": tried} if len(tried) > 1 else tried[-1])
-        m = effect_model()
-        why_not = apart.get("now") if m is not None else None
-        if m is None or why_not:
+        if not model_judges():
             action, info = out[0]
-            info = {**info, **({"effect_model": why_not} if why_not else {})}
+            info = {**info, **({"effect_model": judging["not_used"]} if judging["not_used"] else {})}
             return action, ({**info, "rejected_grasps": tried} if tried else info)
-        from pipeline.common.errors import InputError as _Refused
+        from pipeline.common.errors import InputError
         from pipeline.subgoal.effect_model import MIN_GAIN
         from pipeline.world.sim import SimulationDiverged
 
+        m = effect_model()
         with timings.stage("effect_model"):
             if m.loaded_step != step:
                 m.load(clay, step)
             if not m.ready:
-                action, info = out[0]  # the shell leaked: the geometric check alone
+                action, info = out[0]  # too little of the clay seen to fill it: the geometric check alone
                 return action, {**info, "effect_model": f"unavailable: the perceived shell filled "
                                                         f"{m.filled_share:.0%} of the clay's volume"}
             scored = []
             for action, info in out:
                 try:
-                    scored.append((m.score(action, shape_target()), action, info))
-                except (_Refused, SimulationDiverged) as e:
+                    scored.append((m.score(action, judging["target"]), action, info))
+                except (InputError, SimulationDiverged) as e:
                     tried.append({"action": action.to_dict(), "chosen_by": info["chosen_by"],
                                   "reason": f"the effect model could not simulate it: {e}"})
         if not scored:
@@ -236,7 +239,9 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         per = obs.perceived
         clusters = np.asarray(per.clusters)
         clay = np.asarray(per.clay)
-        apart["now"] = pieces_apart(np.asarray(per.clusters_llm)) if cfg.effect_model else None
+        if cfg.effect_model:
+            judging["target"] = shape_target()
+            judging["not_used"] = pieces_apart(np.asarray(per.clusters_llm), judging["target"])
         unavailable: list[dict] = []
         rejected: list[dict] = []
         if last:  # an action that left its cluster no closer to its sub-goal is not asked for again at once

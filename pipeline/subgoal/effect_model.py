@@ -90,6 +90,7 @@ class EffectModel:
         self.world = SimWorld(config, seed=seed)
         self.spacing = float(config.particle_volume) ** (1.0 / 3.0)
         self._snap = None
+        self._surface = None
         self.filled_share: float | None = None
         self.loaded_step: int | None = None  # the refinement iteration whose perceived clay is loaded
 
@@ -110,14 +111,14 @@ class EffectModel:
         if solid is None:
             self._snap = None
             return False
-        st = self.world.solver.state()
         n = len(solid.points)
         self.world.solver.set_state({"x": solid.points, "v": np.zeros((n, 3), np.float32),
                                      "C": np.zeros((n, 3, 3), np.float32),
                                      "B": np.tile(np.eye(3, dtype=np.float32), (n, 1, 1)),
-                                     "J": np.ones(n, np.float32)} if n else st)
+                                     "J": np.ones(n, np.float32)})
         self.world._run(gripper.settle_phase(self.config, self.config.settle_time))
         self._snap = self.world.snapshot()
+        self._surface = visible_surface(self._snap["state"]["x"], self.spacing)  # the same for every candidate
         return True
 
     @property
@@ -128,8 +129,7 @@ class EffectModel:
         """The model's particles (n, 3) m after ``action`` (a Grasp or a Press) from the loaded state."""
         from pipeline.world.base import Press
 
-        self.world.restore(self._snap)
-        try:
+        try:  # the world is at the loaded state: load leaves it there, and every prediction returns it there
             if isinstance(action, Press):
                 self.world.press(action)
             else:
@@ -144,6 +144,6 @@ class EffectModel:
         from pipeline.geometry.distances import chamfer
 
         target = np.asarray(target, np.float64).reshape(-1, 3)
-        before = chamfer(target, visible_surface(self._snap["state"]["x"], self.spacing))
+        before = chamfer(target, self._surface)
         after = chamfer(target, visible_surface(self.predict(action), self.spacing))
         return Scored(before, after)
