@@ -1,8 +1,9 @@
 """`sculpt bench shapes [--preset P] [--seeds 0,1] [--json]`: does refinement refine the paper's eight shapes?
 
 For each of X, line, flower, column, pyramid, airplane, chair and pottery, and each sculptor (the
-pipeline: rule-based reasoner, packaged grasp model, press rule; the oracle: search toward the
-goal), one trial per seed is run (`sculpt trials`, local processes, resumable in ``--work``). Each
+pipeline: rule-based reasoner, packaged grasp model, packaged press model beside the press rule where
+one is packaged, else the press rule; ``pipeline_rule``: the same pipeline with every refinement action
+from the geometric rules, in ``--work``/rule; the oracle: search toward the goal), one trial per seed is run (`sculpt trials`, local processes, resumable in ``--work``). Each
 finished trial is then replayed in a fresh world from its recorded actions (the simulator is
 deterministic for its seed, so this is the trial's clay) and measured on the simulator's particles:
 
@@ -23,7 +24,8 @@ is at least 5% below the after-placement distance (per seed, then the mean over 
 ``<source>_gain_median_pct`` the median over shapes of the seed-mean gain; ``x_pieces_<source>_n``
 the X's pieces (mean over seeds); ``pipeline_to_oracle_final_pct`` the pipeline's end distance over
 the oracle's on the median shape (100 = equal; the median shape is the median of the per-shape
-ratios of the seed-mean end distances).
+ratios of the seed-mean end distances); ``pipeline_model_to_rule_final_pct`` the same ratio of the
+pipeline with its learned models over ``pipeline_rule`` (below 100: the models bring the clay closer).
 
 Notes: ``batch_s``, the wall time of this call's batch, and ``trials_reused_n``, how many of its trials were
 already finished in ``--work`` and only measured (a rerun on finished trials takes seconds: its ``batch_s``
@@ -42,6 +44,10 @@ DEFAULT_PRESET = "ci"
 OPTIONS = ("seeds", "workers", "work")  # the bench CLI's options this benchmark takes
 SHAPES = ("X", "line", "flower", "column", "pyramid", "airplane", "chair", "pottery")
 SOURCES = ("pipeline", "oracle")
+# the pipeline again with every refinement action from the geometric rules (grasp rule, press rule) instead of the
+# learned models: measured as its own source, so the models' worth is pipeline_model_to_rule_final_pct
+RULE = "pipeline_rule"
+MEASURED = (*SOURCES, RULE)
 IMPROVED = 0.05  # a shape counts as improved when its end distance is this share below the placed one
 MIN_PIECE_BALLS = 0.1  # a piece holds at least this share of one ball's particles
 
@@ -94,7 +100,7 @@ def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
     for r in rows:
         by[(r["shape"], r["source"])].append(r)
     mean = lambda xs: float(sum(xs) / len(xs))  # noqa: E731
-    for source in SOURCES:
+    for source in MEASURED:
         improved = [sum(1 for r in rows if r["source"] == source and r["seed"] == s
                         and r["final_mm"] <= (1 - IMPROVED) * r["placed_mm"]) for s in seeds]
         if any(r["source"] == source for r in rows):
@@ -112,6 +118,10 @@ def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
               for sh in SHAPES if (sh, "pipeline") in by and (sh, "oracle") in by]
     if ratios:
         out["pipeline_to_oracle_final_pct"] = 100.0 * float(statistics.median(ratios))
+    ratios = [mean([r["final_mm"] for r in by[(sh, "pipeline")]]) / mean([r["final_mm"] for r in by[(sh, RULE)]])
+              for sh in SHAPES if (sh, "pipeline") in by and (sh, RULE) in by]
+    if ratios:
+        out["pipeline_model_to_rule_final_pct"] = 100.0 * float(statistics.median(ratios))
     return out
 
 
@@ -120,7 +130,6 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | N
     """The eight shapes x both sculptors x ``seeds`` at ``preset`` (``runs`` is unused: the seeds repeat)."""
     from rich.console import Console
 
-    from pipeline.cli.run_cmd import default_action_model
     from pipeline.runner.batch import BatchConfig, grid, run_batch
     from pipeline.runner.config import TrialConfig
 
@@ -130,34 +139,53 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | N
     console = Console(stderr=True)
     res = BenchResult("shapes", preset)
     cfg = BatchConfig(trials=grid(list(shapes), seeds, list(SOURCES)),
-                      trial=TrialConfig(preset=preset, action_model=default_action_model()),
-                      workers=max(1, int(workers)))
+                      trial=TrialConfig(preset=preset, **pipeline_models()), workers=max(1, int(workers)))
+    rule_cfg = BatchConfig(trials=grid(list(shapes), seeds, ["pipeline"]),
+                           trial=TrialConfig(preset=preset, grasps="rule", press_source="rule"),
+                           workers=max(1, int(workers)))
     t0 = time.perf_counter()
-    batch = run_batch(cfg, work, progress=True, command=["sculpt", "bench", "shapes", "--preset", preset])
+    batches = []  # (label of the pipeline's source, batch config, its work folder, its results)
+    for label, bcfg, folder in (("pipeline", cfg, work), (RULE, rule_cfg, work / "rule")):
+        batches.append((label, bcfg, folder, run_batch(bcfg, folder, progress=True,
+                                                       command=["sculpt", "bench", "shapes", "--preset", preset])))
     # a run on finished trials only measures them: its batch time is not theirs
     res.notes["batch_s"] = round(time.perf_counter() - t0, 1)
-    res.notes["trials_reused_n"] = sum(str(r.get("reason") or "").startswith("skipped") for r in batch)
-    failed = [r for r in batch if r["status"] != "done"]
+    res.notes["trials_reused_n"] = sum(str(r.get("reason") or "").startswith("skipped")
+                                       for *_, batch in batches for r in batch)
+    failed = [r for *_, batch in batches for r in batch if r["status"] != "done"]
     if failed:
         raise RuntimeError(f"{len(failed)} bench trials did not finish: {failed[:2]}")
     rows = []
-    spec_of = {s.name: s for s in cfg.trials}
     with console.status("replaying the trials to measure them on the particles") as status:
-        for r in batch:
-            spec = spec_of[r["trial"]]
-            status.update(f"measuring {r['trial']}")
-            rows.append({"shape": spec.prompt, "source": spec.source, "seed": spec.seed,
-                         **measure_trial(work / r["trial"])})
+        for label, bcfg, folder, batch in batches:
+            spec_of = {s.name: s for s in bcfg.trials}
+            for r in batch:
+                spec = spec_of[r["trial"]]
+                status.update(f"measuring {r['trial']}")
+                source = label if spec.source == "pipeline" else spec.source
+                rows.append({"shape": spec.prompt, "source": source, "seed": spec.seed,
+                             **measure_trial(folder / r["trial"])})
     for r in rows:
         key = f"{r['shape'].lower()}_{r['source']}"
         for fig in ("placed_mm", "final_mm", "gain_pct", "pieces_n", "actions_n"):
             res.figures.setdefault(f"{key}_{fig}", []).append(float(r[fig]))
-    for source in SOURCES:
+    for source in MEASURED:
         times = [r["trial_s"] for r in rows if r["source"] == source]
         if times:
             res.add(f"{source}_trial_s", times)
     for name, value in summarize_rows(rows, seeds).items():
         res.add(name, value)
     res.notes.update({"seeds": seeds, "work": str(work), "improved_threshold_pct": 100 * IMPROVED,
-                      "action_model": cfg.trial.action_model, "rows": rows})
+                      "action_model": cfg.trial.action_model, "press_source": cfg.trial.press_source,
+                      "press_model": cfg.trial.press_model, "rows": rows})
     return res
+
+
+def pipeline_models() -> dict:
+    """The pipeline's learned models as `sculpt run` picks them by default: the packaged grasp model, and
+    the packaged press model (with the press rule beside it) where one is packaged."""
+    from pipeline.cli.run_cmd import default_action_model, default_press_model
+
+    press = default_press_model()
+    return {"action_model": default_action_model(),
+            **({"press_source": "model_and_rule", "press_model": press} if press else {})}

@@ -47,6 +47,21 @@ def checkpoint(tmp_path_factory) -> str:
                              progress=False))
 
 
+@pytest.fixture(scope="session")
+def press_checkpoint(tmp_path_factory) -> str:
+    """A tiny press-model checkpoint trained on the press tuples of the committed mixed sample
+    (tests/data/action_mix_sample, debug scale, random quality)."""
+    import torch
+
+    from pipeline.action_model.train import ActionConfig, train_actions
+
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("press_ckpt") / "run"
+    sample = str(TESTS_DATA / "action_mix_sample")
+    return str(train_actions(ActionConfig(data=sample, mode="end_to_end", pretrained="", primitive="press"), out,
+                             debug=True, progress=False))
+
+
 @pytest.fixture
 def script_subgoals(monkeypatch):
     """Install a trial reasoner that plans by the rules and answers the sub-goal role with a fixed reply

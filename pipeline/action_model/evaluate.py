@@ -28,7 +28,7 @@ from typing import Callable
 import numpy as np
 
 from pipeline.common.seeding import make_rng
-from pipeline.world.base import DEFAULT_PRESET, Grasp
+from pipeline.world.base import DEFAULT_PRESET, PRESS_BOUNDS, PRESS_KEYS, Grasp, Press, wrap_rz
 from pipeline.world.limits import clamp_grasp, world_limits
 
 from .grasp_data import GOAL_SHAPES, build_shape, make_world, match_cluster, perceive_clusters, template_occupancy
@@ -169,18 +169,43 @@ def region_points(clay: np.ndarray, centroids: np.ndarray, k: int) -> np.ndarray
     return pts if len(pts) else clay
 
 
+def press_from_normalized(pred: np.ndarray) -> tuple[Press, bool]:
+    """A press model's (5,) normalised output (the 5D layout, ACTION_BOUNDS) -> the Press it asks for,
+    with z raised to the press's lowest height and everything kept in PRESS_BOUNDS; and whether that
+    changed it."""
+    a = Grasp.from_normalized(pred)
+    want = np.array([a.x, a.y, a.z, a.rz])
+    lo = np.array([PRESS_BOUNDS[k][0] for k in PRESS_KEYS])
+    hi = np.array([PRESS_BOUNDS[k][1] for k in PRESS_KEYS])
+    got = np.clip(want, lo, hi)
+    got[3] = wrap_rz(float(got[3]))
+    return Press(*(float(v) for v in got)), bool(np.any(np.abs(got - want) > 1e-12))
+
+
+def uses_press(case: GoalCase) -> bool:
+    """Whether a case's sub-goal is one a press makes (its modification is a flatten)."""
+    return (case.modification or {}).get("function") == "flatten"
+
+
 def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCase, world, cfg: GoalConfig,
-                       seed: int) -> dict:
-    """Restore the case's world, predict and execute one grasp, and measure the result."""
+                       seed: int, press_policy=None) -> dict:
+    """Restore the case's world, predict and execute one action, and measure the result: a grasp, or a
+    press from ``press_policy`` where the sub-goal is a flatten and the world can press."""
     from pipeline.geometry.distances import chamfer
 
     world.restore(case.snapshot)
     before_particles = np.array(world.particles(), copy=True)
     pairs = StackPairs(case.clusters[None], case.subgoal[None], [case.selected])
     state, goal = make_inputs(representation, pairs, n_points)
-    pred = from_frame(policy.predict(state, goal), frame_anchors(representation, pairs))[0]
-    grasp, clamped = clamp_grasp(Grasp.from_normalized(pred), world_limits(world))
-    world.grasp(grasp)
+    pressing = press_policy is not None and uses_press(case) and getattr(world, "can_press", False)
+    pred = from_frame((press_policy if pressing else policy).predict(state, goal),
+                      frame_anchors(representation, pairs))[0]
+    if pressing:
+        action, clamped = press_from_normalized(pred)
+        world.press(action)
+    else:
+        action, clamped = clamp_grasp(Grasp.from_normalized(pred), world_limits(world))
+        world.grasp(action)
     after = perceive_clusters(world, seed=seed, previous=case.perceived)
     res = np.asarray(after.clusters, np.float32)
     m = match_cluster(res.mean(1), case.clusters[case.selected].mean(0))
@@ -189,7 +214,8 @@ def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCas
     region_before = chamfer(region_points(_measured_clay(before_particles, seed), centroids, case.selected), target)
     region_after = chamfer(region_points(_measured_clay(world.particles(), seed), centroids, case.selected), target)
     out = _distances(case.subgoal.reshape(-1, 3), res.reshape(-1, 3), cfg.distance_points)
-    out.update(shape=case.shape, init=case.init, grasp=grasp.to_dict(), clamped=bool(clamped),
+    out.update(shape=case.shape, init=case.init, primitive="press" if pressing else "grasp",
+               **{"press" if pressing else "grasp": action.to_dict()}, clamped=bool(clamped),
                contact=bool((getattr(world, "last_action", None) or {}).get("contact", True)),
                region_cd_before=region_before, region_cd_after=region_after,
                cluster_cd_before=chamfer(case.clusters[case.selected], target), cluster_cd_after=chamfer(res[m], target),

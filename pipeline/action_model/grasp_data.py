@@ -2,10 +2,13 @@
 
 Each *episode* builds one clay shape in a fresh world -- a planner template (``pipeline.prior``) or
 a random supported stack of cells --, optionally presses it (``presses_per_shape``, as the pipeline's
-refinement does first), and then executes ``grasps_per_shape`` grasps in turn, each
+refinement does first), and then executes ``grasps_per_shape`` steps in turn, each
 aimed at the clay: a random cluster, its centroid plus Gaussian noise, rz uniform in
 [-rz_limit, rz_limit] * pi/2, and d a random fraction of the clay's local width along the closing
-axis (so the fingers always squeeze). Before and after each grasp the world is observed and
+axis (so the fingers always squeeze). The step mix (``small_grasp_share``, ``press_share``) makes
+some steps small grasps (d close to the local width: a few mm of change, the size of a refinement
+move) or presses (pads at the cluster, a few mm below the clay's top); each tuple records its
+``kind`` (large, small, press), and a press is stored in the 5D layout with d the closed width. Before and after each grasp the world is observed and
 perceived (10 clusters x 256 points, the second perception warm-started from the first); the
 *selected* cluster is the one whose centroid is nearest the grasp point, and the same region after
 the grasp (``next_selected``) the re-perceived cluster whose centroid is nearest the selected one's
@@ -66,6 +69,15 @@ class CollectConfig:
     # sub-goal asks of one cluster)
     width_of: str = "clay"
     rz_limit: float = 0.8  # rz ~ U(-rz_limit, rz_limit) * pi/2 (keeps clear of the +-pi/2 wrap)
+    # The step mix: each step is a small grasp with probability small_grasp_share, a press with
+    # press_share, else the large grasp above (d_fraction). Both 0 (the default): every step a large
+    # grasp, drawn exactly as the first collections drew them.
+    small_grasp_share: float = 0.0
+    small_d_fraction: tuple[float, float] = (0.85, 1.0)  # a small grasp's d as a fraction of the local width
+    press_share: float = 0.0
+    # a press step: pads at a cluster's centroid (aim noise), turned at random, down to this fraction of
+    # the clay's top under the pads (a refinement press: a few mm off the top)
+    step_press_fraction: tuple[float, float] = (0.6, 0.95)
     max_tries: int = 20  # draws per grasp before the step is given up
     held_out: tuple[str, ...] = GOAL_SHAPES  # templates never collected
     val_fraction: float = 0.15  # share of shape ids in val
@@ -85,6 +97,14 @@ class CollectConfig:
         if self.presses_per_shape < 0 or not 0 < self.press_fraction[0] <= self.press_fraction[1] < 1.0:
             raise InputError("presses_per_shape must be >= 0 and 0 < press_fraction lo <= hi < 1",
                              field="press_fraction", value=[self.presses_per_shape, *self.press_fraction])
+        shares = (self.small_grasp_share, self.press_share)
+        if min(shares) < 0 or sum(shares) > 1:
+            raise InputError("small_grasp_share and press_share must be >= 0 with a sum <= 1",
+                             field="press_share", value=list(shares))
+        for name in ("small_d_fraction", "step_press_fraction"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi <= 1.0:
+                raise InputError(f"{name} must satisfy 0 < lo <= hi <= 1", field=name, value=[lo, hi])
         if self.width_of not in ("clay", "cluster"):
             raise InputError("width_of must be 'clay' or 'cluster'", field="width_of", value=self.width_of)
         if not 0 < self.rz_limit <= 1.0:
@@ -241,11 +261,13 @@ def local_width(clay: np.ndarray, point: np.ndarray, rz: float, band: float = 0.
 
 
 def sample_grasp(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
-                 rng: np.random.Generator, *, z_min: float = 0.0, d_max: float | None = None) -> tuple[Grasp, int]:
+                 rng: np.random.Generator, *, z_min: float = 0.0, d_max: float | None = None,
+                 d_fraction: tuple[float, float] | None = None) -> tuple[Grasp, int]:
     """A grasp aimed at the clay and its selected cluster (nearest centroid to the grasp point).
 
     clusters: (K, P, 3), clay: (M, 3) metres. The grasp lies inside ACTION_BOUNDS, with z >= z_min
-    (the world's lowest safe grasp height) and d below d_max (its open width).
+    (the world's lowest safe grasp height) and d below d_max (its open width); d is a fraction
+    (``d_fraction``, default ``cfg.d_fraction``) of the local width.
     """
     k = int(rng.integers(len(clusters)))
     centroids = clusters.mean(1)
@@ -255,7 +277,7 @@ def sample_grasp(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
         width = float(np.ptp(np.asarray(clusters[k], np.float64)[:, :2] @ np.array([math.cos(rz), math.sin(rz)])))
     else:
         width = local_width(clay, target, rz)
-    d = float(rng.uniform(*cfg.d_fraction)) * width
+    d = float(rng.uniform(*(d_fraction or cfg.d_fraction))) * width
     lo = {key: b[0] for key, b in ACTION_BOUNDS.items()}
     hi = {key: b[1] for key, b in ACTION_BOUNDS.items()}
     g = Grasp(x=float(np.clip(target[0], lo["x"], hi["x"])), y=float(np.clip(target[1], lo["y"], hi["y"])),
@@ -268,13 +290,14 @@ def sample_grasp(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
 # --- one episode -----------------------------------------------------------------------------------
 
 def execute_sampled_grasp(world, clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
-                          rng: np.random.Generator, limits: dict) -> tuple[Grasp | None, int, int]:
+                          rng: np.random.Generator, limits: dict,
+                          d_fraction: tuple[float, float] | None = None) -> tuple[Grasp | None, int, int]:
     """Draw grasps (``sample_grasp``) until ``world`` executes one, at most ``cfg.max_tries`` draws:
     (the executed grasp, its selected cluster, draws the world refused); the grasp is None (and the
     cluster -1) when every draw was refused."""
     refused = 0
     for _try in range(cfg.max_tries):
-        grasp, sel = sample_grasp(clusters, clay, cfg, rng, **limits)
+        grasp, sel = sample_grasp(clusters, clay, cfg, rng, d_fraction=d_fraction, **limits)
         try:
             world.grasp(grasp)
         except InputError:  # the world refuses (e.g. fingertips would hit the table): draw again
@@ -282,6 +305,80 @@ def execute_sampled_grasp(world, clusters: np.ndarray, clay: np.ndarray, cfg: Co
             continue
         return grasp, sel, refused
     return None, -1, refused
+
+
+# A press step is stored in the 5D action layout: (x, y, z, rz) of the Press, d = the closed fingers'
+# width (ACTION_BOUNDS' lowest d), and the step's primitive says which it is.
+PRIMITIVES = ("grasp", "press")
+STEP_KINDS = ("large", "small", "press")  # large grasp, small grasp, press
+PRESS_D = ACTION_BOUNDS["d"][0]
+PAD_RADIUS = 0.0075  # metres: the clay under the pads when finding the top a press starts from
+
+
+def clay_top(clay: np.ndarray, x: float, y: float, radius: float = PAD_RADIUS) -> float:
+    """Height (m) of the highest clay point within ``radius`` of (x, y) horizontally (the whole clay's
+    top when none is that near)."""
+    clay = np.asarray(clay, np.float64)
+    near = np.hypot(clay[:, 0] - x, clay[:, 1] - y) < radius
+    return float(clay[near, 2].max() if near.any() else clay[:, 2].max())
+
+
+def sample_press(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig, rng: np.random.Generator):
+    """A press aimed at a random cluster: pads centred on its centroid plus aim noise (x, y), turned
+    uniformly, down to ``cfg.step_press_fraction`` of the clay's top there. Returns (Press, selected
+    cluster: the centroid nearest the pads' bottom point (x, y, z))."""
+    from pipeline.world.base import PRESS_BOUNDS, Press
+
+    k = int(rng.integers(len(clusters)))
+    centroids = np.asarray(clusters, np.float64).mean(1)
+    x, y = centroids[k, :2] + rng.normal(0.0, cfg.aim_noise, size=2)
+    x, y = (float(np.clip(v, *PRESS_BOUNDS[key])) for v, key in ((x, "x"), (y, "y")))
+    rz = wrap_rz(float(rng.uniform(-math.pi / 2, math.pi / 2)))
+    z = float(np.clip(float(rng.uniform(*cfg.step_press_fraction)) * clay_top(clay, x, y), *PRESS_BOUNDS["z"]))
+    press = Press(x, y, z, rz).validate()
+    return press, match_cluster(centroids, np.array([x, y, z]))
+
+
+def execute_sampled_press(world, clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
+                          rng: np.random.Generator):
+    """Draw presses (``sample_press``) until ``world`` executes one (``cfg.max_tries`` draws at most):
+    (the press or None, its selected cluster or -1, draws refused)."""
+    refused = 0
+    for _try in range(cfg.max_tries):
+        press, sel = sample_press(clusters, clay, cfg, rng)
+        try:
+            world.press(press)
+        except InputError:
+            refused += 1
+            continue
+        return press, sel, refused
+    return None, -1, refused
+
+
+def step_kind(cfg: CollectConfig, rng: np.random.Generator, can_press: bool) -> str:
+    """The next step's kind ('large', 'small', 'press') by the config's shares; no draw at all when both
+    shares are 0 (so the first collections' random streams are unchanged). A world that cannot press
+    gets a large grasp where a press was drawn."""
+    if cfg.small_grasp_share == 0 and cfg.press_share == 0:
+        return "large"
+    u = float(rng.random())
+    if u < cfg.press_share:
+        return "press" if can_press else "large"
+    return "small" if u < cfg.press_share + cfg.small_grasp_share else "large"
+
+
+def execute_step(world, clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig, rng: np.random.Generator,
+                 limits: dict, kind: str) -> tuple[np.ndarray | None, int, int]:
+    """Execute one step of ``kind``: (its 5D action array or None when every draw was refused, the
+    selected cluster, draws refused)."""
+    if kind == "press":
+        press, sel, refused = execute_sampled_press(world, clusters, clay, cfg, rng)
+        if press is None:
+            return None, -1, refused
+        return np.array([press.x, press.y, press.z, press.rz, PRESS_D]), sel, refused
+    d_fraction = cfg.small_d_fraction if kind == "small" else None
+    grasp, sel, refused = execute_sampled_grasp(world, clusters, clay, cfg, rng, limits, d_fraction)
+    return (None if grasp is None else grasp.as_array()), sel, refused
 
 
 def match_cluster(centroids: np.ndarray, point: np.ndarray) -> int:
@@ -318,17 +415,20 @@ def collect_episode(cfg: CollectConfig, episode: int) -> dict:
     if cfg.presses_per_shape and getattr(world, "can_press", False):
         press_shape(world, cfg, rng)
     per = perceive_clusters(world, seed=int(rng.integers(2 ** 31)))
-    states, nexts, actions, selected, next_sel, contact, refused = [], [], [], [], [], [], 0
+    states, nexts, actions, selected, next_sel, contact, kinds, refused = [], [], [], [], [], [], [], 0
+    can_press = bool(getattr(world, "can_press", False))
     for _ in range(cfg.grasps_per_shape):
-        grasp, sel, n_refused = execute_sampled_grasp(world, np.asarray(per.clusters), np.asarray(per.clay), cfg,
-                                                      rng, limits)
+        kind = step_kind(cfg, rng, can_press)
+        action, sel, n_refused = execute_step(world, np.asarray(per.clusters), np.asarray(per.clay), cfg, rng,
+                                              limits, kind)
         refused += n_refused
-        if grasp is None:
+        if action is None:
             break
         after = perceive_clusters(world, seed=int(rng.integers(2 ** 31)), previous=per)
         states.append(np.asarray(per.clusters, np.float32))
         nexts.append(np.asarray(after.clusters, np.float32))
-        actions.append(grasp.as_array())
+        actions.append(action)
+        kinds.append(kind)
         selected.append(sel)
         # the same region after the grasp: the re-ordered cluster whose centroid is nearest the old one
         next_sel.append(match_cluster(np.asarray(after.clusters).mean(1), np.asarray(per.clusters[sel]).mean(0)))
@@ -342,6 +442,7 @@ def collect_episode(cfg: CollectConfig, episode: int) -> dict:
         "selected": np.asarray(selected, np.int64),
         "next_selected": np.asarray(next_sel, np.int64),
         "contact": np.asarray(contact, bool),
+        "kind": np.array(kinds, dtype="<U5").reshape(t),
         "shape_id": np.array([shape_id] * t),
         "episode": np.full(t, episode, np.int64),
         "step": np.arange(t, dtype=np.int64),
@@ -369,8 +470,9 @@ def _check_manifest(out: Path, cfg: CollectConfig) -> None:
     if not path.exists():
         return
     old = read_json(path).get("config", {})
-    mine = to_dict(cfg)
-    diff = [k for k in mine if k != "n" and _json_norm(old.get(k)) != _json_norm(mine[k])]
+    mine, defaults = to_dict(cfg), to_dict(CollectConfig())
+    # a setting added after a folder was collected counts as its default there (the folder predates it)
+    diff = [k for k in mine if k != "n" and _json_norm(old.get(k, defaults[k])) != _json_norm(mine[k])]
     if diff:
         raise InputError(f"this folder was collected with other settings ({', '.join(diff)}); "
                          "use a new --out or the same settings to resume", file=str(path))
@@ -445,10 +547,27 @@ class GraspDataset:
     split: np.ndarray
     config: CollectConfig = field(default_factory=CollectConfig)
     next_selected: np.ndarray | None = None  # the selected region's index after the grasp (None: same)
+    kind: np.ndarray | None = None  # (T,) step kind: large, small (grasps) or press (None: all large)
 
     def __post_init__(self):
         if self.next_selected is None:
             self.next_selected = np.asarray(self.selected).copy()
+        if self.kind is None:
+            self.kind = np.full(len(self.actions), "large", dtype="<U5")
+
+    @property
+    def primitive(self) -> np.ndarray:
+        """(T,) 'grasp' or 'press' per tuple."""
+        return np.where(np.asarray(self.kind) == "press", "press", "grasp")
+
+    def of_primitive(self, name: str) -> "GraspDataset":
+        """The tuples of primitive ``name`` ('grasp', 'press'; 'all': every tuple)."""
+        if name == "all":
+            return self
+        if name not in PRIMITIVES:
+            raise InputError(f"unknown primitive '{name}'. Available: all, {', '.join(PRIMITIVES)}",
+                             field="primitive", value=name)
+        return self.subset(self.primitive == name)
 
     def __len__(self) -> int:
         return len(self.actions)
@@ -470,7 +589,8 @@ class GraspDataset:
     def subset(self, mask) -> "GraspDataset":
         m = np.asarray(mask)
         return GraspDataset(self.state_clusters[m], self.next_clusters[m], self.actions[m], self.selected[m],
-                            self.shape_id[m], self.episode[m], self.split[m], self.config, self.next_selected[m])
+                            self.shape_id[m], self.episode[m], self.split[m], self.config, self.next_selected[m],
+                            self.kind[m])
 
     def part(self, name: str) -> "GraspDataset":
         """The tuples of split ``name`` (train, val, test)."""
@@ -493,15 +613,18 @@ def load_dataset(path: str | Path) -> GraspDataset:
     cfg = from_dict(CollectConfig, read_json(manifest)["config"], source=str(manifest))
     shards = sorted((path / "shards").glob("ep_*.npz"))
     parts = {k: [] for k in ("state_clusters", "next_clusters", "actions", "selected", "next_selected",
-                             "shape_id", "episode")}
+                             "shape_id", "episode", "kind")}
     for s in shards:
         with np.load(s) as z:
             for k in parts:
-                parts[k].append(z[k] if k in z else z["selected"])
+                if k == "kind":  # shards from before the step mix hold large grasps only
+                    parts[k].append(z[k] if k in z else np.full(len(z["actions"]), "large", dtype="<U5"))
+                else:
+                    parts[k].append(z[k] if k in z else z["selected"])
     if not shards or sum(len(a) for a in parts["actions"]) == 0:
         raise InputError("the dataset has no tuples yet (collection not run or every grasp refused)", file=str(path))
     arr = {k: np.concatenate(v) for k, v in parts.items()}
     split = np.array([split_of(str(s), cfg) for s in arr["shape_id"]])
     return GraspDataset(arr["state_clusters"].astype(np.float32), arr["next_clusters"].astype(np.float32),
                         arr["actions"].astype(np.float64), arr["selected"], arr["shape_id"].astype(str),
-                        arr["episode"], split, cfg, arr["next_selected"])
+                        arr["episode"], split, cfg, arr["next_selected"], arr["kind"].astype("<U5"))

@@ -44,6 +44,13 @@ class DirectPolicy:
         return np.concatenate(out) if out else np.zeros((0, 5), np.float32)
 
 
+def checkpoint_primitive(path: str | Path) -> str:
+    """The primitive an action checkpoint was trained for ('grasp' for checkpoints from before presses)."""
+    from .checkpoint import read_checkpoint
+
+    return str((read_checkpoint(path).get("config") or {}).get("primitive", "grasp"))
+
+
 class GraspPredictor:
     """From cluster stacks to a physical Grasp: what the trial runner calls for each sub-goal."""
 
@@ -52,7 +59,12 @@ class GraspPredictor:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path) -> "GraspPredictor":
-        """Load a trained action checkpoint (best.pt of `sculpt train actions`)."""
+        """Load a trained action checkpoint (best.pt of `sculpt train actions`); a press model is refused."""
+        from pipeline.common.errors import InputError
+
+        if checkpoint_primitive(path) == "press":
+            raise InputError("the checkpoint predicts presses, not grasps (give it as the press model)",
+                             file=str(path), field="action_model")
         p = DirectPolicy.from_checkpoint(path)
         return cls(p, p.representation, p.model.cfg.n_points)
 
@@ -67,3 +79,32 @@ class GraspPredictor:
         """clusters, subgoal: (K, P, 3) metres, the current clusters and the sub-goal; cluster: the
         modified cluster's index -> the Grasp (physical units, inside ACTION_BOUNDS)."""
         return self.predict_grasps(np.asarray(clusters)[None], np.asarray(subgoal)[None], [cluster])[0]
+
+
+class PressPredictor:
+    """From cluster stacks to a physical Press: a model trained on press tuples (its output in the 5D
+    layout, d ignored), for the refinement's 'flatten' sub-goals."""
+
+    def __init__(self, policy, representation: str, n_points: int):
+        self.grasps = GraspPredictor(policy, representation, n_points)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path) -> "PressPredictor":
+        """Load a press checkpoint (``sculpt train actions --set primitive=press``); a grasp model is refused."""
+        from pipeline.common.errors import InputError
+
+        primitive = checkpoint_primitive(path)
+        if primitive != "press":
+            raise InputError(f"the checkpoint predicts {primitive}s, not presses (train one with "
+                             "`sculpt train actions --set primitive=press`)", file=str(path), field="press_model")
+        p = DirectPolicy.from_checkpoint(path)
+        return cls(p, p.representation, p.model.cfg.n_points)
+
+    def predict_press(self, clusters: np.ndarray, subgoal: np.ndarray, cluster: int):
+        """clusters, subgoal: (K, P, 3) metres; cluster: the flattened cluster -> the Press (in PRESS_BOUNDS)."""
+        from .evaluate import press_from_normalized
+
+        pairs = StackPairs(np.asarray(clusters)[None], np.asarray(subgoal)[None], [cluster])
+        state, goal = make_inputs(self.grasps.representation, pairs, self.grasps.n_points)
+        pred = from_frame(self.grasps.policy.predict(state, goal), frame_anchors(self.grasps.representation, pairs))
+        return press_from_normalized(pred[0])[0]

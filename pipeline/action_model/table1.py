@@ -25,13 +25,19 @@ from pipeline.common.io import append_jsonl, read_json, read_jsonl, write_json
 from pipeline.world.base import ACTION_KEYS
 
 from .evaluate import GoalConfig, mse, mse_per_dim
+from .grasp_data import PRIMITIVES
 from .representation import REPRESENTATIONS, check_representation, frame_anchors, from_frame
 from .train import MODES, ActionConfig, PretrainConfig
 
 POLICY_KEYS = ("vinn", "nn_greedy", *MODES)  # the rows trained per representation (Random is apart)
+# The press model of each row (Table1Config.primitives holding 'press'): trained on the press tuples,
+# keyed 'press_' + the grasp row's key; in the goal experiment a 'flatten' sub-goal is acted on by it.
+PRESS_PREFIX = "press_"
 
 MODEL_LABELS = {"vinn": "VINN", "nn_greedy": "NN-greedy", "frozen": "DM frozen", "unfrozen": "DM unfrozen",
                 "end_to_end": "DM end-to-end", "random": "Random"}
+MODEL_LABELS.update({PRESS_PREFIX + k: f"{v} (press)" for k, v in list(MODEL_LABELS.items())})
+PRESS_DIMS = 4  # a press's MSE is over (x, y, z, rz): its d is the closed width, not a prediction
 REP_LABELS = {"flow": "Flow", "cluster": "Cluster", "full": "Full", "context": "Context", "-": "-"}
 COLUMNS = ["representation", "model", "val_mse", "val_mse_std", "test_mse", "test_mse_std", "cd", "cd_std",
            "emd", "emd_std", "hd", "hd_std", "moved_toward_goal"]
@@ -52,6 +58,14 @@ class Table1Config:
     pretrain: PretrainConfig = field(default_factory=PretrainConfig)
     actions: ActionConfig = field(default_factory=ActionConfig)
     goals: GoalConfig = field(default_factory=GoalConfig)
+    # primitives with their own models: ('grasp',) as the paper; ('grasp', 'press') adds a press model per
+    # row, trained on the dataset's press tuples (sculpt train collect --set press_share=...)
+    primitives: tuple[str, ...] = ("grasp",)
+
+    def keys(self, rep: str) -> tuple[str, ...]:
+        """The row keys recorded for representation ``rep`` ('-': Random)."""
+        base = ("random",) if rep == "-" else POLICY_KEYS
+        return base + tuple(PRESS_PREFIX + k for k in base) if "press" in self.primitives else base
 
 
 def debug_table1(cfg: Table1Config) -> Table1Config:
@@ -79,8 +93,9 @@ class _Results:
 
     def complete(self, seed: int, rep: str, goal_runs: int, keys: tuple[str, ...] = POLICY_KEYS) -> bool:
         """Whether every row of (seed, rep) is recorded: MSE and, when asked for, each goal run."""
-        return all((seed, rep, k) in self.mse and all((seed, rep, k, i) in self.goal for i in range(goal_runs))
-                   for k in keys)
+        # a press model's goal runs are its grasp row's (it acts on that row's flatten sub-goals)
+        return all((seed, rep, k) in self.mse and (k.startswith(PRESS_PREFIX) or all(
+            (seed, rep, k, i) in self.goal for i in range(goal_runs))) for k in keys)
 
     def add_goal(self, row: dict) -> None:
         self.goal[(row["seed"], row["representation"], row["model"], row["run"])] = row
@@ -88,8 +103,9 @@ class _Results:
 
 
 def _policies_for(cfg: Table1Config, ds, rep: str, seed: int, work: Path, progress: bool, log) -> dict:
-    """Train (or reuse) the pre-training and the three DMs for one representation and seed; returns
-    {model key: (policy, n_points)} for VINN, NN-greedy and the DMs, fitted on the train split."""
+    """Train (or reuse) the pre-training and the three DMs for one representation and seed, for each
+    of ``cfg.primitives``; returns {model key: (policy, n_points)} for VINN, NN-greedy and the DMs,
+    fitted on the train split of that primitive's tuples (press keys prefixed PRESS_PREFIX)."""
     from .baselines import BASELINES
     from .checkpoint import load_checkpoint
     from .policy import DirectPolicy
@@ -107,27 +123,43 @@ def _policies_for(cfg: Table1Config, ds, rep: str, seed: int, work: Path, progre
         pairs.save(set_path)
     log(f"seed {seed} {rep}: pre-training")
     pre = pretrain(pcfg, base / rep / "pretrain", resume=True, progress=progress, pairs=pairs)
-    out = {}
-    for mode in MODES:
-        log(f"seed {seed} {rep}: DM {mode}")
-        acfg = replace(cfg.actions, data=cfg.data, representation=rep, model=cfg.model, mode=mode, seed=seed,
-                       pretrained=str(pre) if mode != "end_to_end" else "")
-        ck = train_actions(acfg, base / rep / mode, resume=True, progress=progress, data=ds)
-        pol = DirectPolicy.from_checkpoint(ck)
-        out[mode] = (pol, pol.model.cfg.n_points)
     model, _ = load_checkpoint(pre)
     cache = work / "cache"
-    tr = ds.part("train")
-    s, g = dataset_inputs(tr, rep, model.cfg.n_points, cache)
-    for name in ("vinn", "nn_greedy"):
-        out[name] = (BASELINES.create(name, model=model, k=cfg.knn_k, seed=seed).fit(s, g, dataset_targets(tr, rep)),
-                     model.cfg.n_points)
+    out = {}
+    for primitive in cfg.primitives:
+        prefix = PRESS_PREFIX if primitive == "press" else ""
+        for mode in MODES:
+            log(f"seed {seed} {rep}: DM {mode}" + (" (press)" if prefix else ""))
+            acfg = replace(cfg.actions, data=cfg.data, representation=rep, model=cfg.model, mode=mode, seed=seed,
+                           pretrained=str(pre) if mode != "end_to_end" else "", primitive=primitive)
+            ck = train_actions(acfg, base / rep / (prefix.replace("_", "-") + mode), resume=True, progress=progress,
+                               data=ds)
+            pol = DirectPolicy.from_checkpoint(ck)
+            out[prefix + mode] = (pol, pol.model.cfg.n_points)
+        tr = ds.of_primitive(primitive).part("train")
+        s, g = dataset_inputs(tr, rep, model.cfg.n_points, cache)
+        for name in ("vinn", "nn_greedy"):
+            out[prefix + name] = (BASELINES.create(name, model=model, k=cfg.knn_k, seed=seed)
+                                  .fit(s, g, dataset_targets(tr, rep)), model.cfg.n_points)
     return out
 
 
+def _one_seed(cfg: Table1Config, debug: bool, seed: int) -> int:
+    """One executor task of ``run_table1``: every row of ``seed`` into the shared work folder (its own
+    report in work/report-seedN)."""
+    run_table1(replace(cfg, seeds=(seed,), out=str(Path(cfg.work) / f"report-seed{seed}")), debug=debug,
+               progress=False)
+    return seed
+
+
 def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True, command: list[str] | None = None,
-               world_factory=None) -> Path:
-    """Train, evaluate and write the report; returns the report folder."""
+               world_factory=None, executor: str = "inline", workers: int = 2) -> Path:
+    """Train, evaluate and write the report; returns the report folder.
+
+    executor (pipeline.common.executors): 'inline' trains the seeds one after another in this process;
+    'local' or 'ray' trains each seed as its own task (``workers`` at once) into the shared work folder,
+    then this process writes the report from what they recorded. Either way it resumes from the work
+    folder."""
     import torch
 
     from .baselines import BASELINES
@@ -151,14 +183,35 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
     _check_same_data(work, ds, fingerprint)
     _check_same_training(work, cfg)
     write_json(work / "config.json", {"config": to_dict(cfg), "command": command, "debug": debug})
-    res = _Results(work, cfg.goals.subgoal)
     log = (lambda m: print(f"[table1] {m}", file=sys.stderr, flush=True)) if progress else (lambda m: None)
     t0 = time.perf_counter()
+    if executor != "inline" and len(cfg.seeds) > 1:
+        import functools
 
+        from pipeline.common.executors import EXECUTORS, TaskFailed
+
+        run = EXECUTORS.get(executor)
+        log(f"training seeds {list(cfg.seeds)} as {executor} tasks, {workers} at once")
+        for seed, got in run(functools.partial(_one_seed, cfg, debug), list(cfg.seeds), workers=workers,
+                             per_worker=1):
+            if isinstance(got, TaskFailed):  # what it recorded stands: the same command resumes
+                raise RuntimeError(f"seed {seed} was not trained ({got.reason}); run the same command again "
+                                   "to resume")
+            log(f"seed {seed}: every row recorded")
+    res = _Results(work, cfg.goals.subgoal)
+
+    for primitive in cfg.primitives:
+        if primitive not in PRIMITIVES:
+            raise InputError(f"unknown primitive '{primitive}'. Available: {', '.join(PRIMITIVES)}",
+                             field="primitives", value=list(cfg.primitives))
+        for name in ("train", "val", "test"):
+            if not len(ds.of_primitive(primitive).part(name)):
+                raise InputError(f"the dataset has no {primitive} tuples in its {name} split", file=cfg.data,
+                                 field="primitives", value=list(cfg.primitives))
     cases = world = None
     goal_runs = cfg.goals.runs if cfg.goal_experiment else 0
-    todo = (any(not res.complete(s, r, goal_runs) for s in cfg.seeds for r in cfg.representations)
-            or any(not res.complete(s, "-", goal_runs, keys=("random",)) for s in cfg.seeds))
+    todo = (any(not res.complete(s, r, goal_runs, cfg.keys(r)) for s in cfg.seeds for r in cfg.representations)
+            or any(not res.complete(s, "-", goal_runs, cfg.keys("-")) for s in cfg.seeds))
     if cfg.goal_experiment and todo:  # a run that only rewrites the report needs no world
         from .evaluate import make_goal_cases
         from .grasp_data import make_world
@@ -166,38 +219,49 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
         log(f"building {cfg.goals.runs} synthetic-goal cases at preset {cfg.goals.preset}")
         cases, world = make_goal_cases(cfg.goals, world_factory or make_world)
 
-    def evaluate(seed: int, rep: str, key: str, policy, n_points: int) -> None:
+    def evaluate(seed: int, rep: str, key: str, policy, n_points: int, press=None) -> None:
+        """MSE rows of ``key`` on its primitive's tuples; goal runs for a grasp key (``press``: the
+        row's press policy, acting where a sub-goal is a flatten)."""
         from .evaluate import run_policy_on_case
 
         inputs = rep if rep != "-" else "cluster"  # Random reads no input; it gets the Cluster one
+        is_press = key.startswith(PRESS_PREFIX)
         if (seed, rep, key) not in res.mse:
             row = {"seed": seed, "representation": rep, "model": key}
+            data = ds.of_primitive("press" if is_press else "grasp")
             for split in ("val", "test"):
-                part = ds.part(split)
+                part = data.part(split)
                 s, g = dataset_inputs(part, inputs, n_points, work / "cache")
                 pred, target = from_frame(policy.predict(s, g), frame_anchors(inputs, part)), part.actions_normalized()
+                if is_press:
+                    pred, target = pred[:, :PRESS_DIMS], target[:, :PRESS_DIMS]
                 row[f"{split}_mse"] = mse(pred, target)
                 row[f"{split}_mse_dims"] = mse_per_dim(pred, target)
             res.add_mse(row)
-        if cases is None:
+        if cases is None or is_press:
             return
         for i, case in enumerate(cases):
             if (seed, rep, key, i) in res.goal:
                 continue
-            run = run_policy_on_case(policy, inputs, n_points, case, world, cfg.goals, seed=int(1000 * seed + i))
+            run = run_policy_on_case(policy, inputs, n_points, case, world, cfg.goals, seed=int(1000 * seed + i),
+                                     press_policy=press)
             res.add_goal({"seed": seed, "representation": rep, "model": key, "run": i, **run})
 
     for seed in cfg.seeds:
         torch.manual_seed(seed)
         for rep in cfg.representations:
-            if res.complete(seed, rep, goal_runs):
+            if res.complete(seed, rep, goal_runs, cfg.keys(rep)):
                 log(f"seed {seed} {rep}: every row is recorded in {work}; not retrained")
                 continue
             pols = _policies_for(cfg, ds, rep, seed, work, progress, log)
-            for key in POLICY_KEYS:
+            for key in cfg.keys(rep):
                 log(f"seed {seed} {rep}: evaluating {MODEL_LABELS[key]}")
-                evaluate(seed, rep, key, *pols[key])
-        evaluate(seed, "-", "random", BASELINES.create("random", seed=seed), 32)
+                press = pols.get(PRESS_PREFIX + key, (None,))[0]
+                evaluate(seed, rep, key, *pols[key], press=press)
+        press_random = BASELINES.create("random", seed=10_000 + seed) if "press" in cfg.primitives else None
+        evaluate(seed, "-", "random", BASELINES.create("random", seed=seed), 32, press=press_random)
+        if press_random is not None:
+            evaluate(seed, "-", PRESS_PREFIX + "random", BASELINES.create("random", seed=seed), 32)
     rows = aggregate(res, cfg)
     write_report(out, rows, cfg, res, ds, command=command, debug=debug, seconds=time.perf_counter() - t0,
                  fingerprint=fingerprint)
@@ -262,7 +326,7 @@ def _mean_std(v: list[float]) -> tuple[float, float]:
 
 def aggregate(res: _Results, cfg: Table1Config) -> list[dict]:
     """One row per (representation, model) in the paper's order, Random last."""
-    keys = [(rep, m) for rep in cfg.representations for m in POLICY_KEYS] + [("-", "random")]
+    keys = [(rep, m) for rep in cfg.representations for m in cfg.keys(rep)] + [("-", m) for m in cfg.keys("-")]
     rows = []
     for rep, m in keys:
         mrows = [r for (s, rr, mm), r in res.mse.items() if rr == rep and mm == m and s in cfg.seeds]
@@ -364,7 +428,8 @@ def write_report(out: Path, rows: list[dict], cfg: Table1Config, res: _Results, 
                   "| --- | --- |" + " --- |" * len(ACTION_KEYS)]
         for r in rows:
             if r["_test_mse_dims"]:
+                dims = list(r["_test_mse_dims"]) + [None] * (len(ACTION_KEYS) - len(r["_test_mse_dims"]))
                 lines.append(f"| {r['representation']} | {r['model']} | "
-                             + " | ".join(_fmt(v, 1e-2) for v in r["_test_mse_dims"]) + " |")
+                             + " | ".join(_fmt(v, 1e-2) for v in dims) + " |")
     lines += ["", "Columns of table1.csv are in SI units (metres); this page scales them as the paper does.", ""]
     (out / "table1.md").write_text("\n".join(lines))

@@ -71,6 +71,9 @@ class ActionConfig:
     # state centroid (rz turned with it, kept in the data's rz range) and/or mirrored. Off: the paper's.
     augment_rotate: bool = False
     augment_mirror: bool = False
+    # the primitive the model predicts: trained on that primitive's tuples only (grasp: large and small
+    # grasps; press: presses, in the 5D layout with d the closed width); 'all' trains on every tuple
+    primitive: str = "grasp"
 
 
 def debug_config(cfg):
@@ -394,6 +397,10 @@ def train_actions(cfg: ActionConfig, out: str | Path, *, resume: bool = False, d
         cfg = debug_config(cfg)
     check_representation(cfg.representation)
     ds = data if data is not None else _load_grasp_dataset(cfg.data)
+    ds = ds.of_primitive(cfg.primitive)
+    if not len(ds.part("train")):
+        raise InputError(f"the dataset has no {cfg.primitive} tuples in its train split", file=cfg.data or None,
+                         field="primitive", value=cfg.primitive)
     run = _Run(out, "actions", cfg, resume)
     model, model_name = build_action_model(cfg)
     cache = None

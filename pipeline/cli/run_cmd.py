@@ -9,7 +9,7 @@ from pathlib import Path
 
 from pipeline.common.errors import InputError
 from pipeline.runner.batch import BatchConfig
-from pipeline.runner.config import GRASP_SOURCES, TrialConfig
+from pipeline.runner.config import GRASP_SOURCES, PRESS_SOURCES, TrialConfig
 
 from .options import add_world_options
 
@@ -29,6 +29,21 @@ def default_action_model() -> str | None:
     if env:
         return env
     return DEFAULT_ACTION_MODEL if Path(DEFAULT_ACTION_MODEL).is_file() else None
+
+
+# The press model shipped with the package, where one is (pipeline/action_model/checkpoints/README.md).
+DEFAULT_PRESS_MODEL = str(Path(DEFAULT_ACTION_MODEL).with_name("press-ci.pt"))
+
+
+def default_press_model() -> str | None:
+    """The press checkpoint a pipeline trial's press_source 'model'/'model_and_rule' uses when none is named:
+    $CLAYSCULPT_PRESS_MODEL, else the packaged DEFAULT_PRESS_MODEL when that file exists, else None."""
+    import os
+
+    env = os.environ.get("CLAYSCULPT_PRESS_MODEL")
+    if env:
+        return env
+    return DEFAULT_PRESS_MODEL if Path(DEFAULT_PRESS_MODEL).is_file() else None
 
 
 def _add_config_options(p: argparse.ArgumentParser) -> None:
@@ -79,6 +94,12 @@ def _add_trial_options(p: argparse.ArgumentParser, *, pipeline: bool, oracle: bo
                             "(pipeline.subgoal.grasp_rule, the baseline a model is measured against), or "
                             f"'model_or_rule': the model's, the rule's where the grasp check rejects it (default "
                             f"{d.grasps})")
+        p.add_argument("--press-source", choices=PRESS_SOURCES,
+                       help="refinement presses from the geometric 'rule' (pipeline.subgoal.press_rule), a learned "
+                            "press 'model' (--press-model), or 'model_and_rule': both as candidates for the effect "
+                            f"model (default {d.press_source})")
+        p.add_argument("--press-model", metavar="CKPT",
+                       help="press model checkpoint (`sculpt train actions --set primitive=press`)")
     if oracle:
         p.add_argument("--candidates", type=int,
                        help=f"oracle: candidate grasps tried per refinement step (default {d.oracle_candidates})")
@@ -99,7 +120,7 @@ def trial_config_from_args(args: argparse.Namespace, **fixed) -> TrialConfig:
              "prior": g("prior"), "nearest": g("nearest"), "goal_file": g("goal"),
              "max_refine_steps": g("max_refine_steps"), "llm": g("llm"), "llm_fallback": g("fallback"),
              "action_model": g("action_model"), "grasps": g("grasps"), "oracle_candidates": g("candidates"),
-             "oracle_presses": g("presses")}
+             "oracle_presses": g("presses"), "press_source": g("press_source"), "press_model": g("press_model")}
     cfg = layered(TrialConfig, config_file=args.config, flags=flags, section="config")
     # the repeatable KEY=VALUE options add keys to the file's dicts
     cfg = replace(cfg, world={**cfg.world, **dict(parse_override(o) for o in g("world") or [])},
@@ -114,6 +135,8 @@ def trial_config_from_args(args: argparse.Namespace, **fixed) -> TrialConfig:
     cfg = replace(cfg, **fixed)
     if cfg.source == "pipeline" and cfg.action_model is None and cfg.max_refine_steps > 0:
         cfg = replace(cfg, action_model=default_action_model())
+    if cfg.source == "pipeline" and cfg.press_source != "rule" and cfg.press_model is None:
+        cfg = replace(cfg, press_model=default_press_model())
     return cfg
 
 

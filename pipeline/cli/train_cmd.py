@@ -1,4 +1,4 @@
-"""`sculpt train collect|pretrain|actions|evaluate|table1`: the grasp dataset and the action model.
+"""`sculpt train collect|pretrain|actions|evaluate|table1|changes|identifiability`: the grasp dataset and the action model.
 
 Every command writes its full config next to its output; long ones show a progress bar and resume
 (collect always; pretrain/actions with --resume; table1 reuses what its work folder holds).
@@ -80,6 +80,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--work", default=None, help="checkpoints and raw results (default runs/table1)")
     t.add_argument("--model", default=None, help="architecture of the DMs (default dm-small)")
     t.add_argument("--no-goals", action="store_true", help="skip the synthetic-goal experiment (no world)")
+    t.add_argument("--executor", choices=("inline", "local", "ray"), default="inline",
+                   help="inline: the seeds one after another in this process (default); local / ray: each seed "
+                        "as its own task, --workers at once, then the report from what they recorded")
+    t.add_argument("--workers", type=int, default=2, help="local / ray: seeds trained at once (default 2)")
     _add_common(t)
     t.set_defaults(func=_table1)
 
@@ -88,7 +92,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--data", required=True, help="grasp dataset folder")
     i.add_argument("--split", choices=("train", "val", "test", "all"), default="all")
     i.add_argument("--every", type=int, default=1, help="assess every N-th tuple (default 1: all)")
+    i.add_argument("--kind", choices=("grasp", "large", "small"), default="grasp",
+                   help="which grasps: every grasp (default; presses are not grasps), or only the large or small ones")
     i.set_defaults(func=_identifiability)
+
+    ch = tsub.add_parser("changes", help="how much a dataset's steps change the clay beside how much sub-goals "
+                                         "ask for (prints JSON; writes changes.json and changes.png)")
+    ch.add_argument("--data", required=True, help="grasp dataset folder")
+    ch.add_argument("--trials", nargs="*", default=[], help="trial directories whose sub-goals to add")
+    ch.add_argument("--out", default=None, help="folder for changes.json and changes.png (default: --data)")
+    ch.add_argument("--config", default=None, help="JSON file with the ChangesConfig")
+    ch.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    ch.set_defaults(func=_changes)
 
     m = tsub.add_parser("models", help="list the action model architectures")
     m.set_defaults(func=_models)
@@ -182,8 +197,27 @@ def _table1(args) -> int:
     _torch(args)
     cfg = _config(Table1Config, args, {"data": args.data, "out": args.out, "work": args.work, "model": args.model,
                                        "goal_experiment": False if args.no_goals else None})
-    out = run_table1(cfg, debug=args.debug, progress=not args.quiet, command=["sculpt", *sys.argv[1:]])
+    out = run_table1(cfg, debug=args.debug, progress=not args.quiet, command=["sculpt", *sys.argv[1:]],
+                     executor=args.executor, workers=max(1, args.workers))
     print(json.dumps({"report": str(out / "table1.md"), "csv": str(out / "table1.csv")}))
+    return 0
+
+
+def _changes(args) -> int:
+    from pathlib import Path
+
+    from pipeline.action_model.changes import ChangesConfig, compare, plot_changes
+    from pipeline.action_model.grasp_data import load_dataset
+    from pipeline.common.io import write_json
+
+    cfg = _config(ChangesConfig, args, {})
+    ds = load_dataset(args.data)
+    report, raw = compare(ds, cfg, args.trials)
+    out = Path(args.out or args.data)
+    report.update(data=str(args.data), trials=[str(t) for t in args.trials], command=["sculpt", *sys.argv[1:]])
+    write_json(out / "changes.json", report)
+    plot_changes(raw, out / "changes.png", cfg.bins)
+    print(json.dumps(report))
     return 0
 
 
@@ -196,13 +230,16 @@ def _identifiability(args) -> int:
 
     if args.every < 1:
         raise InputError("--every must be at least 1", field="every", value=args.every)
-    ds = load_dataset(args.data)
+    ds = load_dataset(args.data).of_primitive("grasp")
+    if args.kind != "grasp":
+        ds = ds.subset(ds.kind == args.kind)
     if args.split != "all":
         ds = ds.part(args.split)
     if not len(ds):
-        raise InputError(f"the dataset has no tuples in split '{args.split}'", file=args.data, field="split",
-                         value=args.split)
-    print(json.dumps({"data": args.data, "split": args.split, **asdict(assess(ds, every=args.every))}))
+        raise InputError(f"the dataset has no {args.kind} tuples in split '{args.split}'", file=args.data,
+                         field="split", value=args.split)
+    print(json.dumps({"data": args.data, "split": args.split, "kind": args.kind,
+                      **asdict(assess(ds, every=args.every))}))
     return 0
 
 

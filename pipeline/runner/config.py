@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 GRASP_SOURCES = ("model", "rule", "model_or_rule")  # TrialConfig.grasps
+PRESS_SOURCES = ("rule", "model", "model_and_rule")  # TrialConfig.press_source
 
 
 @dataclass
@@ -28,6 +29,11 @@ class TrialConfig:
     # pipeline: grasps from the action 'model', from the geometric 'rule' (a baseline), or 'model_or_rule': the
     # model's grasp, and the rule's where the grasp check rejects the model's (each step records which)
     grasps: str = "model_or_rule"
+    # pipeline: presses (for 'flatten') from the geometric 'rule' (pipeline.subgoal.press_rule), a learned press
+    # 'model' (press_model: `sculpt train actions --set primitive=press`), or 'model_and_rule': both as candidates
+    # (the effect model chooses; without it the model's is made)
+    press_source: str = "rule"
+    press_model: str | None = None  # checkpoint of the press model; pipeline only
     # pipeline: try each candidate action on a simulated copy of the perceived clay (the trial's preset) and make
     # the one that brings it closest to the sub-goal (pipeline.subgoal.effect_model); False: the geometric check alone
     effect_model: bool = True
@@ -101,6 +107,9 @@ class TrialConfig:
             raise InputError("grasps must be 'model' (the action model), 'rule' (pipeline.subgoal.grasp_rule) or "
                              "'model_or_rule' (the rule where the check rejects the model's)",
                              field="grasps", value=self.grasps)
+        if self.press_source not in PRESS_SOURCES:
+            raise InputError(f"press_source must be one of {', '.join(PRESS_SOURCES)}", field="press_source",
+                             value=self.press_source)
         from .sculptors import traits
 
         traits(self.source).check(self)  # what only this sculptor reads (the pipeline: its action model)

@@ -94,7 +94,16 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
     plate = (gripper_cfg.plate_width, gripper_cfg.plate_height) if gripper_cfg is not None else PLATE
     open_width = gripper_cfg.open_width if gripper_cfg is not None else OPEN_WIDTH
     predictor = None
+    press_predictor = None
     clay = None
+
+    def press_model():
+        nonlocal press_predictor
+        if press_predictor is None:
+            from pipeline.action_model.policy import PressPredictor
+
+            press_predictor = PressPredictor.from_checkpoint(cfg.press_model)
+        return press_predictor
 
     def grasp_model():
         nonlocal predictor
@@ -155,8 +164,16 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         goal = apply_modification(clusters, mod)
         c = int(mod.cluster)
         if mod.function == "flatten" and rec.world.can_press:
+            out = []
+            if cfg.press_source != "rule":
+                with timings.stage("action_model"):
+                    out.append((press_model().predict_press(clusters, goal, c), {"chosen_by": "press model"}))
+                if cfg.press_source == "model":
+                    return out, []
             press = press_for_flatten(clusters, goal, c, clay=clay)
-            out = [(press, {"chosen_by": "press rule (pipeline.subgoal.press_rule)"})]
+            if out and not judged:  # without the effect model the model's press is made
+                return out, []
+            out.append((press, {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}))
             if judged:  # the pad turned a quarter, and deeper: the model tells which is better
                 for turn, deeper in ((1, 0.0), (0, PRESS_DEEPER), (1, PRESS_DEEPER)):
                     z = max(press.z - deeper, PRESS_BOUNDS["z"][0])

@@ -52,7 +52,8 @@ class SculptorTraits:
 
 
 def _check_pipeline(cfg: "TrialConfig") -> None:
-    """The pipeline's refinement grasps need an action-model checkpoint unless they come from the rule."""
+    """The pipeline's refinement grasps need an action-model checkpoint unless they come from the rule, and
+    its presses a press-model checkpoint unless they come from the rule."""
     from pathlib import Path
 
     from pipeline.common.errors import InputError
@@ -65,6 +66,12 @@ def _check_pipeline(cfg: "TrialConfig") -> None:
         if not Path(cfg.action_model).is_file():
             raise InputError("the action-model checkpoint does not exist", field="action_model",
                              value=cfg.action_model)
+    if cfg.max_refine_steps > 0 and cfg.press_source != "rule":
+        if not cfg.press_model:
+            raise InputError(f"press_source '{cfg.press_source}' needs a press-model checkpoint (--press-model PATH "
+                             "from `sculpt train actions --set primitive=press`)", field="press_model")
+        if not Path(cfg.press_model).is_file():
+            raise InputError("the press-model checkpoint does not exist", field="press_model", value=cfg.press_model)
 
 
 def register_sculptor(name: str, traits: SculptorTraits = SculptorTraits()):
@@ -88,7 +95,8 @@ def unused_fields(source: str) -> set[str]:
 
 # with an LLM the pipeline plans the prompt itself (or asks the prior later); with the rule it plans from the prior
 @register_sculptor("pipeline", SculptorTraits(
-    own_fields=("llm", "llm_options", "llm_fallback", "action_model", "grasps", "effect_model"), uses_llm=True,
+    own_fields=("llm", "llm_options", "llm_fallback", "action_model", "grasps", "effect_model", "press_source",
+                "press_model"), uses_llm=True,
     plans_from_prior=lambda cfg: cfg.llm == "rule", check=_check_pipeline))
 def _pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step: OnStep | None = None) -> None:
     """The paper's method (pipeline_sculptor.sculpt_pipeline)."""

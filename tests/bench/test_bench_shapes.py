@@ -32,6 +32,20 @@ def test_summary_counts_improved_shapes_per_seed_and_takes_medians():
     assert out["x_pieces_oracle_n"] == 2.0 and out["x_pieces_pipeline_n"] == 1.0
     ratios = sorted([4.5 / 3.5] * 3 + [4.7 / 3.5] * 2 + [4.9 / 3.5] * 3)
     assert out["pipeline_to_oracle_final_pct"] == pytest.approx(100 * float(np.median(ratios)))
+    assert "pipeline_model_to_rule_final_pct" not in out  # no rule-only pipeline rows
+
+
+def test_summary_gives_the_models_worth_against_the_rules():
+    """pipeline_model_to_rule_final_pct: the pipeline with its learned models over the pipeline with the
+    geometric rules, end distance on the median shape (below 100: the models help)."""
+    rows = []
+    for i, shape in enumerate(SHAPES):
+        rows.append(_row(shape, "pipeline", 0, 5.0, 4.0 if i < 6 else 5.0))
+        rows.append(_row(shape, "pipeline_rule", 0, 5.0, 4.5))
+    out = summarize_rows(rows, [0])
+    assert out["pipeline_rule_improved_n"] == 8 and out["pipeline_improved_n"] == 6
+    ratios = sorted([4.0 / 4.5] * 6 + [5.0 / 4.5] * 2)
+    assert out["pipeline_model_to_rule_final_pct"] == pytest.approx(100 * float(np.median(ratios)))
 
 
 def test_figures_end_with_their_unit():
@@ -67,4 +81,5 @@ def test_bench_shapes_runs_one_shape_end_to_end(tmp_path):
     # a second run reuses the finished trials (resumable work folder)
     again = run(preset="ci", seeds=[0], work=tmp_path / "work", workers=1, shapes=("line",))
     assert again.to_json()["figures"]["line_oracle_final_mm"] == figs["line_oracle_final_mm"]
-    assert res.notes["trials_reused_n"] == 0 and again.notes["trials_reused_n"] == 2  # its batch_s is not theirs
+    assert res.notes["trials_reused_n"] == 0 and again.notes["trials_reused_n"] == 3  # its batch_s is not theirs
+    assert figs["line_pipeline_rule_pieces_n"]["median"] == 1 and "pipeline_model_to_rule_final_pct" in figs

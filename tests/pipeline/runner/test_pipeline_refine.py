@@ -407,3 +407,40 @@ def test_grasp_check_refuses_a_squeeze_whose_plates_push_clay_across_a_gap():
     far = _ball_cluster(rng, centre=(0.0, 0.045))  # beyond the plates' opening: not pushed
     assert check_grasp(g, a, expected_effect(a, m), clay=np.concatenate([a, far])) is None
     assert apply_modification(a[None], m).shape == (1, 256, 3)
+
+
+# --- a learned press model in the refine stage --------------------------------------------------------
+def test_press_model_makes_the_flatten_presses(tmp_path, checkpoint, press_checkpoint):
+    meta = run_trial(_cfg(checkpoint, max_refine_steps=1, effect_model=False, press_source="model",
+                          press_model=press_checkpoint), tmp_path / "t")
+    assert meta["status"] == "done", meta["reason"]
+    step = TrialReader(tmp_path / "t").steps()[-1]
+    assert step.action["kind"] == "press" and step.action["chosen_by"] == "press model"
+    assert step.action["press"]["z"] >= 0.003
+
+
+def test_press_model_and_rule_are_both_candidates_of_the_effect_model(tmp_path, checkpoint, press_checkpoint):
+    meta = run_trial(_cfg(checkpoint, max_refine_steps=1, press_source="model_and_rule",
+                          press_model=press_checkpoint), tmp_path / "t")
+    assert meta["status"] == "done", meta["reason"]
+    r = TrialReader(tmp_path / "t")
+    judged = [s.action for s in r.steps() if s.action.get("effect_model")]
+    judged += [e for e in r.events() if e["kind"] == "action_rejected" and e.get("effect_model")]
+    assert judged, "the effect model judged no flatten"
+    by = {p["chosen_by"] for p in judged[0]["effect_model"]}
+    assert "press model" in by and any(b.startswith("press rule") for b in by)
+
+
+def test_press_model_bad_input(tmp_path, checkpoint, press_checkpoint):
+    with pytest.raises(InputError, match="press_model"):
+        _cfg(checkpoint, press_source="model").validate()
+    with pytest.raises(InputError, match="does not exist"):
+        _cfg(checkpoint, press_source="model", press_model=str(tmp_path / "gone.pt")).validate()
+    with pytest.raises(InputError, match="press_source"):
+        _cfg(checkpoint, press_source="poke").validate()
+    from pipeline.action_model.policy import GraspPredictor, PressPredictor
+
+    with pytest.raises(InputError, match="not presses"):
+        PressPredictor.from_checkpoint(checkpoint)
+    with pytest.raises(InputError, match="not grasps"):
+        GraspPredictor.from_checkpoint(press_checkpoint)
