@@ -183,9 +183,7 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | N
 
 def pipeline_models() -> dict:
     """The pipeline's learned models as `sculpt run` picks them by default: the packaged grasp model, and
-    the packaged press model (with the press rule beside it) where one is packaged."""
+    the packaged press model (beside the press rule: press_source 'model_and_rule') where one is packaged."""
     from pipeline.cli.run_cmd import default_action_model, default_press_model
 
-    press = default_press_model()
-    return {"action_model": default_action_model(),
-            **({"press_source": "model_and_rule", "press_model": press} if press else {})}
+    return {"action_model": default_action_model(), "press_model": default_press_model()}

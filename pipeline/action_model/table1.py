@@ -342,6 +342,16 @@ def aggregate(res: _Results, cfg: Table1Config) -> list[dict]:
         dims = [r["test_mse_dims"] for r in mrows if r.get("test_mse_dims")]  # rows recorded before had none
         row["_test_mse_dims"] = np.mean(dims, axis=0).tolist() if dims else None
         row["_runs"] = len(grows)
+        # by the primitive that acted (a press where the row's press model took a flatten sub-goal), and how
+        # far the region came toward its sub-goal: its CD after over before (below 1: closer)
+        for prim in ("grasp", "press"):
+            pr = [r for r in grows if r.get("primitive", "grasp") == prim]
+            row[f"_{prim}_runs"] = len(pr)
+            row[f"_{prim}_moved"] = float(np.mean([r["moved"] for r in pr])) if pr else float("nan")
+            row[f"_{prim}_cd_ratio"] = (float(np.median([r["region_cd_after"] / r["region_cd_before"] for r in pr]))
+                                        if pr else float("nan"))
+        ratios = [r["region_cd_after"] / r["region_cd_before"] for r in grows if r.get("region_cd_before")]
+        row["_cd_ratio"] = float(np.median(ratios)) if ratios else float("nan")
         row["_clamped"] = int(sum(r.get("clamped", False) for r in grows))
         row["_no_contact"] = int(sum(not r.get("contact", True) for r in grows))
         rows.append(row)
@@ -420,6 +430,19 @@ def write_report(out: Path, rows: list[dict], cfg: Table1Config, res: _Results, 
     if any(r["_runs"] for r in rows):
         lines.append(f"- Executed grasps clamped to the world's limits: {clamped}; grasps that touched no clay: "
                      f"{no_contact} (of {sum(r['_runs'] for r in rows)} runs).")
+    acted = [r for r in rows if r["_runs"]]
+    if acted:
+        num = lambda v, f="{:.2f}": "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else f.format(v)  # noqa: E731
+        lines += ["", "## Synthetic goals by the primitive that acted", "",
+                  "Each run's region CD to its sub-goal after the action over before (median over runs; below 1: "
+                  "closer; 0.6 = 40% closer), and the share of runs that moved it closer, for the runs a grasp "
+                  "made and those a press made (a 'flatten' sub-goal, where the row has a press model).", "",
+                  "| Representation | Model | runs | CD after / before | grasp runs | moved | CD ratio | press runs | moved | CD ratio |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in acted:
+            lines.append(f"| {r['representation']} | {r['model']} | {r['_runs']} | {num(r['_cd_ratio'])} | "
+                         f"{r['_grasp_runs']} | {num(r['_grasp_moved'])} | {num(r['_grasp_cd_ratio'])} | "
+                         f"{r['_press_runs']} | {num(r['_press_moved'])} | {num(r['_press_cd_ratio'])} |")
     if any(r["_test_mse_dims"] for r in rows):
         lines += ["", "## Test MSE per action dimension (x1e-2, mean over seeds)", "",
                   "Which parts of the grasp each model recovers; for uniform random actions each is about 33 + "

@@ -135,7 +135,7 @@ def trial_config_from_args(args: argparse.Namespace, **fixed) -> TrialConfig:
     cfg = replace(cfg, **fixed)
     if cfg.source == "pipeline" and cfg.action_model is None and cfg.max_refine_steps > 0:
         cfg = replace(cfg, action_model=default_action_model())
-    if cfg.source == "pipeline" and cfg.press_source != "rule" and cfg.press_model is None:
+    if cfg.source == "pipeline" and cfg.press_source != "rule" and cfg.press_model is None and cfg.max_refine_steps > 0:
         cfg = replace(cfg, press_model=default_press_model())
     return cfg
 

@@ -173,19 +173,21 @@ def _actions(args) -> int:
 def _evaluate(args) -> int:
     from pipeline.action_model.evaluate import mse
     from pipeline.action_model.grasp_data import load_dataset
-    from pipeline.action_model.policy import DirectPolicy
+    from pipeline.action_model.policy import DirectPolicy, checkpoint_primitive
     from pipeline.action_model.representation import frame_anchors, from_frame
     from pipeline.action_model.train import dataset_inputs
 
     _torch(args)
     pol = DirectPolicy.from_checkpoint(args.checkpoint)
-    ds = load_dataset(args.data)
-    out = {"checkpoint": args.checkpoint, "representation": pol.representation}
+    primitive = checkpoint_primitive(args.checkpoint)
+    ds = load_dataset(args.data).of_primitive(primitive)
+    dims = 4 if primitive == "press" else 5  # a press is scored on (x, y, z, rz): its d is the closed width
+    out = {"checkpoint": args.checkpoint, "representation": pol.representation, "primitive": primitive}
     for split in ("train", "val", "test"):
         part = ds.part(split)
         s, g = dataset_inputs(part, pol.representation, pol.model.cfg.n_points)
         pred = from_frame(pol.predict(s, g), frame_anchors(pol.representation, part))
-        out[f"{split}_mse"] = mse(pred, part.actions_normalized()) if len(part) else None
+        out[f"{split}_mse"] = mse(pred[:, :dims], part.actions_normalized()[:, :dims]) if len(part) else None
         out[f"{split}_n"] = len(part)
     print(json.dumps(out))
     return 0

@@ -31,8 +31,8 @@ class TrialConfig:
     grasps: str = "model_or_rule"
     # pipeline: presses (for 'flatten') from the geometric 'rule' (pipeline.subgoal.press_rule), a learned press
     # 'model' (press_model: `sculpt train actions --set primitive=press`), or 'model_and_rule': both as candidates
-    # (the effect model chooses; without it the model's is made)
-    press_source: str = "rule"
+    # (the effect model chooses; without it the model's is made), the rule's alone where no press_model is given
+    press_source: str = "model_and_rule"
     press_model: str | None = None  # checkpoint of the press model; pipeline only
     # pipeline: try each candidate action on a simulated copy of the perceived clay (the trial's preset) and make
     # the one that brings it closest to the sub-goal (pipeline.subgoal.effect_model); False: the geometric check alone

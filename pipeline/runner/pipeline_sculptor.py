@@ -165,7 +165,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         c = int(mod.cluster)
         if mod.function == "flatten" and rec.world.can_press:
             out = []
-            if cfg.press_source != "rule":
+            if cfg.press_source != "rule" and cfg.press_model:  # 'model_and_rule' without a model: the rule
                 with timings.stage("action_model"):
                     out.append((press_model().predict_press(clusters, goal, c), {"chosen_by": "press model"}))
                 if cfg.press_source == "model":

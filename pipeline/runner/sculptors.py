@@ -67,10 +67,10 @@ def _check_pipeline(cfg: "TrialConfig") -> None:
             raise InputError("the action-model checkpoint does not exist", field="action_model",
                              value=cfg.action_model)
     if cfg.max_refine_steps > 0 and cfg.press_source != "rule":
-        if not cfg.press_model:
+        if not cfg.press_model and cfg.press_source == "model":
             raise InputError(f"press_source '{cfg.press_source}' needs a press-model checkpoint (--press-model PATH "
                              "from `sculpt train actions --set primitive=press`)", field="press_model")
-        if not Path(cfg.press_model).is_file():
+        if cfg.press_model and not Path(cfg.press_model).is_file():
             raise InputError("the press-model checkpoint does not exist", field="press_model", value=cfg.press_model)
 
 

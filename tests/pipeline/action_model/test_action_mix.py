@@ -189,3 +189,20 @@ def test_table1_seeds_as_local_tasks_equal_inline(tmp_path):
         runs[ex] = list(csv.DictReader(open(out / "table1.csv")))
     assert runs["inline"] == runs["local"] and len(runs["local"]) == 12
     assert (tmp_path / "local" / "w" / "report-seed1" / "table1.csv").exists()
+
+
+def test_table1_aggregates_goal_runs_by_the_primitive_that_acted(tmp_path):
+    from pipeline.action_model.table1 import Table1Config, _Results, aggregate
+
+    res = _Results(tmp_path)
+    res.add_mse({"seed": 0, "representation": "cluster", "model": "frozen", "val_mse": 0.1, "test_mse": 0.1})
+    runs = [("grasp", 2.0, 4.0), ("grasp", 2.0, 3.0), ("press", 2.0, 1.0), ("press", 2.0, 1.6), ("press", 2.0, 2.2)]
+    for i, (prim, before, after) in enumerate(runs):
+        res.add_goal({"seed": 0, "representation": "cluster", "model": "frozen", "run": i, "primitive": prim,
+                      "region_cd_before": before, "region_cd_after": after, "moved": after < before,
+                      "cd": 0.003, "emd": 0.003, "hd": 0.01})
+    row = aggregate(res, Table1Config(representations=("cluster",), seeds=(0,)))[0]
+    assert (row["_grasp_runs"], row["_press_runs"]) == (2, 3)
+    assert row["_grasp_moved"] == 0.0 and row["_press_moved"] == pytest.approx(2 / 3)
+    assert row["_press_cd_ratio"] == pytest.approx(0.8) and row["_grasp_cd_ratio"] == pytest.approx(1.75)
+    assert row["_cd_ratio"] == pytest.approx(1.1) and row["moved_toward_goal"] == pytest.approx(0.4)

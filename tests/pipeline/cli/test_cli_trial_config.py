@@ -8,7 +8,7 @@ import json
 import pytest
 
 from pipeline.cli.main import build_parser
-from pipeline.cli.run_cmd import _config_from_args, default_action_model, trial_config_from_args
+from pipeline.cli.run_cmd import _config_from_args, default_action_model, default_press_model, trial_config_from_args
 from pipeline.common.errors import InputError
 from pipeline.runner.batch import BatchConfig, TrialSpec
 from pipeline.runner.config import TrialConfig
@@ -20,7 +20,8 @@ def _cfg(*argv: str) -> TrialConfig:
 
 def test_no_flags_give_trialconfigs_defaults():
     cfg = _cfg("run", "--prompt", "X", "--out", "o")
-    assert cfg == TrialConfig(prompt="X", source="pipeline", action_model=default_action_model())
+    assert cfg == TrialConfig(prompt="X", source="pipeline", action_model=default_action_model(),
+                              press_model=default_press_model())
     oracle = _cfg("oracle", "--prompt", "X", "--out", "o")
     assert oracle == TrialConfig(prompt="X", source="oracle") and oracle.action_model is None
 
