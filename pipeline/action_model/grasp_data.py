@@ -295,15 +295,23 @@ def execute_sampled_grasp(world, clusters: np.ndarray, clay: np.ndarray, cfg: Co
     """Draw grasps (``sample_grasp``) until ``world`` executes one, at most ``cfg.max_tries`` draws:
     (the executed grasp, its selected cluster, draws the world refused); the grasp is None (and the
     cluster -1) when every draw was refused."""
+    return _execute_drawn(lambda: sample_grasp(clusters, clay, cfg, rng, d_fraction=d_fraction, **limits),
+                          world.grasp, cfg.max_tries)
+
+
+def _execute_drawn(draw: Callable[[], tuple], execute: Callable, max_tries: int) -> tuple:
+    """Call ``draw()`` -> (action, selected cluster) and ``execute(action)`` until the world accepts one,
+    at most ``max_tries`` draws: (the executed action or None, its selected cluster or -1, draws the world
+    refused with InputError, e.g. fingertips that would hit the table)."""
     refused = 0
-    for _try in range(cfg.max_tries):
-        grasp, sel = sample_grasp(clusters, clay, cfg, rng, d_fraction=d_fraction, **limits)
+    for _try in range(max_tries):
+        action, sel = draw()
         try:
-            world.grasp(grasp)
-        except InputError:  # the world refuses (e.g. fingertips would hit the table): draw again
+            execute(action)
+        except InputError:
             refused += 1
             continue
-        return grasp, sel, refused
+        return action, sel, refused
     return None, -1, refused
 
 
@@ -312,15 +320,18 @@ def execute_sampled_grasp(world, clusters: np.ndarray, clay: np.ndarray, cfg: Co
 PRIMITIVES = ("grasp", "press")
 STEP_KINDS = ("large", "small", "press")  # large grasp, small grasp, press
 PRESS_D = ACTION_BOUNDS["d"][0]
+PRESS_DIMS = 4  # a press is scored on (x, y, z, rz) only: its d is the closed width, not a prediction
 PAD_RADIUS = 0.0075  # metres: the clay under the pads when finding the top a press starts from
 
 
-def clay_top(clay: np.ndarray, x: float, y: float, radius: float = PAD_RADIUS) -> float:
-    """Height (m) of the highest clay point within ``radius`` of (x, y) horizontally (the whole clay's
-    top when none is that near)."""
+def clay_top(clay: np.ndarray, x: float, y: float, radius: float = PAD_RADIUS, default: float | None = None) -> float:
+    """Height (m) of the highest clay point within ``radius`` of (x, y) horizontally (``default``, or the
+    whole clay's top when that is None, when none is that near)."""
     clay = np.asarray(clay, np.float64)
     near = np.hypot(clay[:, 0] - x, clay[:, 1] - y) < radius
-    return float(clay[near, 2].max() if near.any() else clay[:, 2].max())
+    if near.any():
+        return float(clay[near, 2].max())
+    return float(clay[:, 2].max()) if default is None else float(default)
 
 
 def sample_press(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig, rng: np.random.Generator):
@@ -343,16 +354,7 @@ def execute_sampled_press(world, clusters: np.ndarray, clay: np.ndarray, cfg: Co
                           rng: np.random.Generator):
     """Draw presses (``sample_press``) until ``world`` executes one (``cfg.max_tries`` draws at most):
     (the press or None, its selected cluster or -1, draws refused)."""
-    refused = 0
-    for _try in range(cfg.max_tries):
-        press, sel = sample_press(clusters, clay, cfg, rng)
-        try:
-            world.press(press)
-        except InputError:
-            refused += 1
-            continue
-        return press, sel, refused
-    return None, -1, refused
+    return _execute_drawn(lambda: sample_press(clusters, clay, cfg, rng), world.press, cfg.max_tries)
 
 
 def step_kind(cfg: CollectConfig, rng: np.random.Generator, can_press: bool) -> str:
@@ -397,8 +399,7 @@ def press_shape(world, cfg: CollectConfig, rng: np.random.Generator) -> None:
     parts = np.asarray(world.particles(), np.float64)
     for _ in range(cfg.presses_per_shape):
         x, y, _z = balls[int(rng.integers(len(balls)))]
-        near = np.hypot(parts[:, 0] - x, parts[:, 1] - y) < 0.0075
-        top = float(parts[near, 2].max()) if near.any() else 0.015
+        top = clay_top(parts, x, y, default=0.015)
         z = float(np.clip(rng.uniform(*cfg.press_fraction) * top, *PRESS_BOUNDS["z"]))
         world.press(Press(float(x), float(y), z, wrap_rz(float(rng.uniform(-math.pi / 2, math.pi / 2)))))
         parts = np.asarray(world.particles(), np.float64)

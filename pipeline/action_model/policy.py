@@ -68,12 +68,16 @@ class GraspPredictor:
         p = DirectPolicy.from_checkpoint(path)
         return cls(p, p.representation, p.model.cfg.n_points)
 
-    def predict_grasps(self, clusters: np.ndarray, subgoals: np.ndarray, selected) -> list[Grasp]:
-        """clusters, subgoals: (B, K, P, 3) metres; selected: (B,) cluster indices -> B Grasps."""
+    def predict_normalized(self, clusters: np.ndarray, subgoals: np.ndarray, selected) -> np.ndarray:
+        """clusters, subgoals: (B, K, P, 3) metres; selected: (B,) cluster indices -> (B, 5) normalised
+        actions in the world frame."""
         pairs = StackPairs(clusters, subgoals, selected)
         state, goal = make_inputs(self.representation, pairs, self.n_points)
-        pred = from_frame(self.policy.predict(state, goal), frame_anchors(self.representation, pairs))
-        return [Grasp.from_normalized(a) for a in pred]
+        return from_frame(self.policy.predict(state, goal), frame_anchors(self.representation, pairs))
+
+    def predict_grasps(self, clusters: np.ndarray, subgoals: np.ndarray, selected) -> list[Grasp]:
+        """clusters, subgoals: (B, K, P, 3) metres; selected: (B,) cluster indices -> B Grasps."""
+        return [Grasp.from_normalized(a) for a in self.predict_normalized(clusters, subgoals, selected)]
 
     def predict_grasp(self, clusters: np.ndarray, subgoal: np.ndarray, cluster: int) -> Grasp:
         """clusters, subgoal: (K, P, 3) metres, the current clusters and the sub-goal; cluster: the
@@ -86,7 +90,7 @@ class PressPredictor:
     layout, d ignored), for the refinement's 'flatten' sub-goals."""
 
     def __init__(self, policy, representation: str, n_points: int):
-        self.grasps = GraspPredictor(policy, representation, n_points)
+        self.grasps = GraspPredictor(policy, representation, n_points)  # the same inputs; its output read as a press
 
     @classmethod
     def from_checkpoint(cls, path: str | Path) -> "PressPredictor":
@@ -104,7 +108,5 @@ class PressPredictor:
         """clusters, subgoal: (K, P, 3) metres; cluster: the flattened cluster -> the Press (in PRESS_BOUNDS)."""
         from .evaluate import press_from_normalized
 
-        pairs = StackPairs(np.asarray(clusters)[None], np.asarray(subgoal)[None], [cluster])
-        state, goal = make_inputs(self.grasps.representation, pairs, self.grasps.n_points)
-        pred = from_frame(self.grasps.policy.predict(state, goal), frame_anchors(self.grasps.representation, pairs))
+        pred = self.grasps.predict_normalized(np.asarray(clusters)[None], np.asarray(subgoal)[None], [cluster])
         return press_from_normalized(pred[0])[0]

@@ -25,7 +25,7 @@ from pipeline.common.io import append_jsonl, read_json, read_jsonl, write_json
 from pipeline.world.base import ACTION_KEYS
 
 from .evaluate import GoalConfig, mse, mse_per_dim
-from .grasp_data import PRIMITIVES
+from .grasp_data import PRESS_DIMS, PRIMITIVES, SPLITS
 from .representation import REPRESENTATIONS, check_representation, frame_anchors, from_frame
 from .train import MODES, ActionConfig, PretrainConfig
 
@@ -37,7 +37,6 @@ PRESS_PREFIX = "press_"
 MODEL_LABELS = {"vinn": "VINN", "nn_greedy": "NN-greedy", "frozen": "DM frozen", "unfrozen": "DM unfrozen",
                 "end_to_end": "DM end-to-end", "random": "Random"}
 MODEL_LABELS.update({PRESS_PREFIX + k: f"{v} (press)" for k, v in list(MODEL_LABELS.items())})
-PRESS_DIMS = 4  # a press's MSE is over (x, y, z, rz): its d is the closed width, not a prediction
 REP_LABELS = {"flow": "Flow", "cluster": "Cluster", "full": "Full", "context": "Context", "-": "-"}
 COLUMNS = ["representation", "model", "val_mse", "val_mse_std", "test_mse", "test_mse_std", "cd", "cd_std",
            "emd", "emd_std", "hd", "hd_std", "moved_toward_goal"]
@@ -204,8 +203,11 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
         if primitive not in PRIMITIVES:
             raise InputError(f"unknown primitive '{primitive}'. Available: {', '.join(PRIMITIVES)}",
                              field="primitives", value=list(cfg.primitives))
-        for name in ("train", "val", "test"):
-            if not len(ds.of_primitive(primitive).part(name)):
+    # each primitive's tuples, split once (every row's MSE reads them)
+    splits = {p: {name: ds.of_primitive(p).part(name) for name in SPLITS} for p in ("grasp", *cfg.primitives)}
+    for primitive in cfg.primitives:
+        for name in SPLITS:
+            if not len(splits[primitive][name]):
                 raise InputError(f"the dataset has no {primitive} tuples in its {name} split", file=cfg.data,
                                  field="primitives", value=list(cfg.primitives))
     cases = world = None
@@ -228,9 +230,8 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
         is_press = key.startswith(PRESS_PREFIX)
         if (seed, rep, key) not in res.mse:
             row = {"seed": seed, "representation": rep, "model": key}
-            data = ds.of_primitive("press" if is_press else "grasp")
             for split in ("val", "test"):
-                part = data.part(split)
+                part = splits["press" if is_press else "grasp"][split]
                 s, g = dataset_inputs(part, inputs, n_points, work / "cache")
                 pred, target = from_frame(policy.predict(s, g), frame_anchors(inputs, part)), part.actions_normalized()
                 if is_press:

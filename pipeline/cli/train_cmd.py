@@ -172,8 +172,9 @@ def _actions(args) -> int:
 
 def _evaluate(args) -> int:
     from pipeline.action_model.evaluate import mse
-    from pipeline.action_model.grasp_data import load_dataset
+    from pipeline.action_model.grasp_data import PRESS_DIMS, load_dataset
     from pipeline.action_model.policy import DirectPolicy, checkpoint_primitive
+    from pipeline.world.base import ACTION_KEYS
     from pipeline.action_model.representation import frame_anchors, from_frame
     from pipeline.action_model.train import dataset_inputs
 
@@ -181,7 +182,7 @@ def _evaluate(args) -> int:
     pol = DirectPolicy.from_checkpoint(args.checkpoint)
     primitive = checkpoint_primitive(args.checkpoint)
     ds = load_dataset(args.data).of_primitive(primitive)
-    dims = 4 if primitive == "press" else 5  # a press is scored on (x, y, z, rz): its d is the closed width
+    dims = PRESS_DIMS if primitive == "press" else len(ACTION_KEYS)
     out = {"checkpoint": args.checkpoint, "representation": pol.representation, "primitive": primitive}
     for split in ("train", "val", "test"):
         part = ds.part(split)
