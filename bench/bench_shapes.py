@@ -26,6 +26,10 @@ the X's pieces (mean over seeds); ``pipeline_to_oracle_final_pct`` the pipeline'
 the oracle's on the median shape (100 = equal; the median shape is the median of the per-shape
 ratios of the seed-mean end distances); ``pipeline_model_to_rule_final_pct`` the same ratio of the
 pipeline with its learned models over ``pipeline_rule`` (below 100: the models bring the clay closer).
+The effect model's fidelity, over the pipeline's actions it judged (all shapes and seeds):
+``pipeline_effect_judged_n``, ``pipeline_effect_closer_pct`` (the share that truly brought the particles
+closer to goal.ply), ``pipeline_effect_true_mean_mm`` and ``pipeline_effect_predicted_mean_mm`` (the mean
+true change of that distance and the mean change the model predicted of the distance it scores).
 
 Notes: ``batch_s``, the wall time of this call's batch, and ``trials_reused_n``, how many of its trials were
 already finished in ``--work`` and only measured (a rerun on finished trials takes seconds: its ``batch_s``
@@ -77,10 +81,21 @@ def measure_trial(trial: str | Path) -> dict:
     actions = [recorded(s.action) for s in steps]
     n_place = sum(a["kind"] == "place" for a in actions)
     placed = None
-    for i, a in enumerate(actions):
+    predicted, true = [], []  # the effect model's predicted change of each judged action, and the true one (mm)
+    prev = None
+    for i, (a, s) in enumerate(zip(actions, steps)):
         execute(world, a)
+        if i < n_place - 1:
+            continue
+        now = chamfer(np.asarray(world.particles(), np.float64), goal)
         if i == n_place - 1:
-            placed = chamfer(np.asarray(world.particles(), np.float64), goal)
+            placed = now
+        else:
+            chosen = judged_prediction(s.action)
+            if chosen is not None:
+                predicted.append(chosen)
+                true.append((now - prev) * 1000)
+        prev = now
     parts = np.asarray(world.particles(), np.float64)
     final = chamfer(parts, goal)
     pieces = count_pieces(parts, coupling_link(world.config), min_points=max(1, round(MIN_PIECE_BALLS * world.config.particles_per_ball)))
@@ -90,7 +105,18 @@ def measure_trial(trial: str | Path) -> dict:
             "model_grasps_n": sum(c.startswith("action model") for c in chosen),
             "rule_grasps_n": sum(c.startswith("grasp rule") for c in chosen),
             "presses_n": sum(a["kind"] == "press" for a in actions),
+            "effect_predicted_mm": predicted, "effect_true_mm": true,
             "trial_s": float(sum((reader.meta.get("timings") or {}).values()))}
+
+
+def judged_prediction(action: dict) -> float | None:
+    """The effect model's predicted change (mm) of the distance it scored, for the candidate a step made (its
+    best-predicted one), or None where the model did not judge the step."""
+    preds = action.get("effect_model")
+    if not isinstance(preds, list) or not preds:
+        return None
+    best = min(preds, key=lambda p: p["after_mm"])
+    return float(best["after_mm"] - best["before_mm"])
 
 
 def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
@@ -114,6 +140,13 @@ def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
     for fig in ("model_grasps_n", "rule_grasps_n", "presses_n"):
         if pipe and all(fig in r for r in pipe):
             out[f"pipeline_{fig}"] = sum(r[fig] for r in pipe) / max(1, len(seeds))
+    pred = [p for r in pipe for p in r.get("effect_predicted_mm", [])]
+    true = [t for r in pipe for t in r.get("effect_true_mm", [])]
+    if pred:
+        out["pipeline_effect_judged_n"] = float(len(pred))
+        out["pipeline_effect_closer_pct"] = 100.0 * sum(t < 0 for t in true) / len(true)
+        out["pipeline_effect_true_mean_mm"] = mean(true)
+        out["pipeline_effect_predicted_mean_mm"] = mean(pred)
     ratios = [mean([r["final_mm"] for r in by[(sh, "pipeline")]]) / mean([r["final_mm"] for r in by[(sh, "oracle")]])
               for sh in SHAPES if (sh, "pipeline") in by and (sh, "oracle") in by]
     if ratios:

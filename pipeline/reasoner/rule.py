@@ -22,7 +22,8 @@ extraction, validation, caching and logging as a model's reply. The rules:
   cameras see surfaces too); where the clay is in more pieces than the shape, lengthen clusters
   toward the nearest other piece (pipeline.subgoal.join); otherwise greedily pick the modifications that most reduce the chamfer
   distance (pipeline.subgoal.search), never one the request lists as unavailable; done when none
-  improves by the margin.
+  improves it by the margin (``subgoal_margin``, 2%; with ``subgoal_step_margin``, e.g. 0.0067, when
+  the answer's modifications do not improve it by the margin together, each by the step margin).
 - rating: chamfer distance between the clay and the aligned template -> 1..5
   (pipeline.prior.align.rate_clay documents the scale).
 """
@@ -50,14 +51,15 @@ class RuleReasoner(LLMBackend):
     is_llm = False
 
     def __init__(self, prior: str = "templates", seed: int = 0, layers_per_call: int = 1,
-                 max_modifications: int = 3, subgoal_margin: float = 0.02, max_retries: int = 0,
-                 cache_dir: str | None = None):
+                 max_modifications: int = 3, subgoal_margin: float = 0.02, subgoal_step_margin: float | None = None,
+                 max_retries: int = 0, cache_dir: str | None = None):
         super().__init__("rule-based", max_retries=max_retries, cache_dir=cache_dir)
         self.prior_name = prior
         self.seed = int(seed)
         self.layers_per_call = max(1, int(layers_per_call))
         self.max_modifications = max(1, int(max_modifications))
         self.subgoal_margin = float(subgoal_margin)
+        self.subgoal_step_margin = None if subgoal_step_margin is None else float(subgoal_step_margin)
 
     def describe(self) -> dict:
         return {**super().describe(), "reasoner": KIND, "prior": self.prior_name}
@@ -150,7 +152,8 @@ class RuleReasoner(LLMBackend):
             return {"done": False, "modifications": [m.to_dict() for m in joins[:self.max_modifications]],
                     "reason": "rule: the clay is in more pieces than the shape: lengthen toward the nearest piece"}
         res = greedy_modifications(clusters, template, max_modifications=self.max_modifications,
-                                   margin=self.subgoal_margin, exclude=unavailable)
+                                   margin=self.subgoal_margin, step_margin=self.subgoal_step_margin,
+                                   exclude=unavailable)
         if res.done:
             return {"done": True, "modifications": [],
                     "reason": f"rule: no modification improves the chamfer distance to the shape's surface "

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 GRASP_SOURCES = ("model", "rule", "model_or_rule")  # TrialConfig.grasps
 PRESS_SOURCES = ("rule", "model", "model_and_rule")  # TrialConfig.press_source
+SUBGOAL_CHOICES = ("first", "best")  # TrialConfig.subgoal_choice
+EFFECT_TARGETS = ("surface", "solid")  # TrialConfig.effect_target
 
 
 @dataclass
@@ -37,6 +39,16 @@ class TrialConfig:
     # pipeline: try each candidate action on a simulated copy of the perceived clay (the trial's preset) and make
     # the one that brings it closest to the sub-goal (pipeline.subgoal.effect_model); False: the geometric check alone
     effect_model: bool = True
+    # pipeline, with the effect model: act on the 'first' of a sub-goal answer's modifications the model predicts
+    # brings the clay closer, or predict them all and act on the 'best' (the one it predicts brings it closest)
+    subgoal_choice: str = "first"
+    # pipeline, with the effect model: what a candidate is scored on: the prior's shape's visible 'surface' against
+    # the model clay's (what cameras compare), or its 'solid' against all the model's particles (more faithful per
+    # action at `ci`, but it stops the flat shapes early at `default`: BENCHMARKS.md `## shapes`)
+    effect_target: str = "surface"
+    # pipeline, with the effect model: the predicted relative gain an action needs to be made (None: the target's
+    # default, pipeline.subgoal.effect_model MIN_GAIN for 'surface', MIN_GAIN_SOLID for 'solid')
+    effect_min_gain: float | None = None
     goal_file: str | None = None  # a user's goal cloud (.ply/.npy/.npz) for goal.ply instead of the smooth goal
     max_refine_steps: int = 24  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
     max_failed_subgoals: int = 2  # sub-goal requests that fail every retry before the trial fails
@@ -110,6 +122,15 @@ class TrialConfig:
         if self.press_source not in PRESS_SOURCES:
             raise InputError(f"press_source must be one of {', '.join(PRESS_SOURCES)}", field="press_source",
                              value=self.press_source)
+        if self.subgoal_choice not in SUBGOAL_CHOICES:
+            raise InputError(f"subgoal_choice must be one of {', '.join(SUBGOAL_CHOICES)}", field="subgoal_choice",
+                             value=self.subgoal_choice)
+        if self.effect_target not in EFFECT_TARGETS:
+            raise InputError(f"effect_target must be one of {', '.join(EFFECT_TARGETS)}", field="effect_target",
+                             value=self.effect_target)
+        if self.effect_min_gain is not None and not 0.0 <= float(self.effect_min_gain) < 1.0:
+            raise InputError("effect_min_gain must be in [0, 1) (a relative gain) or None", field="effect_min_gain",
+                             value=self.effect_min_gain)
         from .sculptors import traits
 
         traits(self.source).check(self)  # what only this sculptor reads (the pipeline: its action model)

@@ -2,8 +2,9 @@
 
 plan (Algorithm 1, the trial's reasoner) -> goal.ply (for evaluation; the reasoner never sees it) ->
 place the balls -> refine: sub-goal (LLM) -> one action for it (a press for 'flatten' where the world
-can press, else a grasp from the action model or the grasp rule, checked against the change) ->
-observe, until the sub-goal role says done or ``max_refine_steps``.
+can press, else a grasp from the action model or the grasp rule, checked against the change; with the
+effect model, the first the model predicts closer, or the best of the answer's: TrialConfig.subgoal_choice,
+effect_target, effect_min_gain) -> observe, until the sub-goal role says done or ``max_refine_steps``.
 """
 
 from __future__ import annotations
@@ -126,6 +127,14 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             shape_goal = goal_for(cfg.prompt, plan["cells"], prior=cfg.prior, seed=cfg.seed)
         return align_template(shape_goal.surface, clay)[0]
 
+    def solid_target(m) -> np.ndarray:
+        """The prior's smooth shape as a solid (pipeline.prior.goal) aligned to the effect model's clay: what its
+        predictions are scored on with ``effect_target='solid'``."""
+        from pipeline.prior.align import align_template
+
+        shape_target()  # makes shape_goal
+        return align_template(shape_goal.cloud, m.particles)[0]
+
     def pieces_apart(view, target) -> str | None:
         """Why the effect model is not used now, or None: while the perceived clay (the reasoner's view of it,
         ``view`` (K, L, 3), as the rule reasoner counts its pieces) is in more pieces than the shape
@@ -220,7 +229,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             info = {**info, **({"effect_model": judging["not_used"]} if judging["not_used"] else {})}
             return action, ({**info, "rejected_grasps": tried} if tried else info)
         from pipeline.common.errors import InputError
-        from pipeline.subgoal.effect_model import MIN_GAIN
+        from pipeline.subgoal.effect_model import MIN_GAIN, MIN_GAIN_SOLID
         from pipeline.world.sim import SimulationDiverged
 
         m = effect_model()
@@ -231,10 +240,13 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 action, info = out[0]  # too little of the clay seen to fill it: the geometric check alone
                 return action, {**info, "effect_model": f"unavailable: the perceived shell filled "
                                                         f"{m.filled_share:.0%} of the clay's volume"}
+            if cfg.effect_target == "solid" and judging.get("solid_step") != step:
+                judging["solid"], judging["solid_step"] = solid_target(m), step
             scored = []
             for action, info in out:
                 try:
-                    scored.append((m.score(action, judging["target"]), action, info))
+                    scored.append((m.score_solid(action, judging["solid"]) if cfg.effect_target == "solid"
+                                   else m.score(action, judging["target"]), action, info))
                 except (InputError, SimulationDiverged) as e:
                     tried.append({"action": action.to_dict(), "chosen_by": info["chosen_by"],
                                   "reason": f"the effect model could not simulate it: {e}"})
@@ -242,12 +254,20 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             return None, {**tried[-1], "rejected_grasps": tried}
         best = min(scored, key=lambda t: t[0].after)
         predictions = [{"chosen_by": i["chosen_by"], **s.to_dict()} for s, _, i in scored]
-        if best[0].gain < MIN_GAIN:
+        min_gain = cfg.effect_min_gain
+        if min_gain is None:
+            min_gain = MIN_GAIN_SOLID if cfg.effect_target == "solid" else MIN_GAIN
+        if best[0].gain < min_gain:
             return None, {"chosen_by": best[2]["chosen_by"], "action": best[1].to_dict(),
                           "reason": f"the effect model predicts no candidate brings the clay closer to the shape "
                                     f"(best {best[0].before * 1000:.2f} -> {best[0].after * 1000:.2f} mm)",
                           "effect_model": predictions}
         return best[1], {**best[2], "effect_model": predictions, **({"rejected_grasps": tried} if tried else {})}
+
+    def predicted_after(info: dict) -> float:
+        """The effect model's predicted distance (mm) after an accepted action (its best candidate's)."""
+        preds = info.get("effect_model")
+        return min(p["after_mm"] for p in preds) if isinstance(preds, list) and preds else math.inf
 
     last: dict = {}  # the modification acted on at the previous iteration, its sub-goal cluster and distance
 
@@ -280,6 +300,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             if sub.done or not sub.modifications:
                 why = sub.reply.get("answer_reason") or "no modification proposed"
                 return Decision("done", reason=why, details={"rejected": rejected})
+            made = []  # (modification, action, info) the robot can make, in the answer's order
             for mod in sub.modifications:
                 action, info = action_for(mod, clusters, it)
                 if action is None:
@@ -287,6 +308,14 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                     rejected.append({"modification": mod.to_dict(), **info})
                     writer.event("action_rejected", iteration=it, modification=mod.to_dict(), **info)
                     continue
+                made.append((mod, action, info))
+                if cfg.subgoal_choice == "first" or not model_judges():
+                    break
+            if made:
+                mod, action, info = min(made, key=lambda m: predicted_after(m[2])) if len(made) > 1 else made[0]
+                if len(made) > 1:
+                    info = {**info, "chosen_among": [{"modification": m.to_dict(), "predicted_after_mm":
+                                                      predicted_after(i)} for m, _, i in made]}
                 c = int(mod.cluster)
                 goal = apply_modification(clusters, mod)[c]
                 details = {"cluster": c, "modification": mod.to_dict(), "subgoal": sub.to_dict(),

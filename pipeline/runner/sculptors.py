@@ -96,7 +96,8 @@ def unused_fields(source: str) -> set[str]:
 # with an LLM the pipeline plans the prompt itself (or asks the prior later); with the rule it plans from the prior
 @register_sculptor("pipeline", SculptorTraits(
     own_fields=("llm", "llm_options", "llm_fallback", "action_model", "grasps", "effect_model", "press_source",
-                "press_model"), uses_llm=True,
+                "press_model", "subgoal_choice", "effect_target",
+                "effect_min_gain"), uses_llm=True,
     plans_from_prior=lambda cfg: cfg.llm == "rule", check=_check_pipeline))
 def _pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step: OnStep | None = None) -> None:
     """The paper's method (pipeline_sculptor.sculpt_pipeline)."""

@@ -30,6 +30,11 @@ import numpy as np
 # them (6%, 10%) but refused the line's second press and the column's first layer squeeze (6 of 8, median
 # 6.6%); 0.2% with the 2% margin: 6 of 8, median 7.1%.
 MIN_GAIN = 0.002
+# The same for the 'solid' target (EffectModel.score_solid). Measured on 54 pipeline actions of the eight shapes at
+# `ci` (replayed; BENCHMARKS.md `## shapes`): actions predicted closer by less than 0.03 mm (about 0.75% of the
+# distances there) truly changed the distance by +0.001 mm on average (half of them closer), the rest by -0.13 mm
+# (94% closer): below this the prediction is noise.
+MIN_GAIN_SOLID = 0.0075
 SURFACE_VOXEL_SHARE = 1.0  # surface voxels: this many particle spacings
 
 
@@ -137,6 +142,22 @@ class EffectModel:
             return self.world.particles()
         finally:
             self.world.restore(self._snap)
+
+    @property
+    def particles(self) -> np.ndarray:
+        """The model's clay (n, 3) m as loaded (filled from perception and settled)."""
+        if self._snap is None:
+            raise RuntimeError("the effect model has no clay loaded")
+        return np.asarray(self._snap["state"]["x"], np.float64)
+
+    def score_solid(self, action, target: np.ndarray) -> Scored:
+        """How close ``action`` brings the model's clay to ``target`` (N, 3) m, a solid cloud (the prior's shape
+        with the clay's volume, aligned to the model's clay): Chamfer distance between it and all the model's
+        particles, before and after; the model holds the clay's whole volume, which the cameras cannot see."""
+        from pipeline.geometry.distances import chamfer
+
+        target = np.asarray(target, np.float64).reshape(-1, 3)
+        return Scored(chamfer(target, self.particles), chamfer(target, np.asarray(self.predict(action), np.float64)))
 
     def score(self, action, target: np.ndarray) -> Scored:
         """How close ``action`` brings the model's clay to ``target`` (N, 3) m, a visible surface (the prior's

@@ -3,7 +3,9 @@
 Greedy: with the template aligned to the clay, try every cluster x function x direction x weight in
 CANDIDATES on the (K, L, 3) clusters, keep the one that lowers the chamfer distance clay-to-template
 most, apply it, repeat up to ``max_modifications`` times. It stops ('done') when the best candidate
-improves the distance by less than ``margin`` (relative) or less than ``min_gain_m`` (metres).
+improves the distance by less than ``margin`` (relative) or less than ``min_gain_m`` (metres); with
+``step_margin`` (e.g. STEP_MARGIN) the answer's modifications must gain ``margin`` together and each
+``step_margin``.
 
 Each candidate is scored by what the robot's action would make of the cluster, ``expected_effect``:
 the modification with the clay's volume kept (a press spreads what it lowers, by the square root of
@@ -39,6 +41,10 @@ GROUND_CROP = 0.005  # m: a cluster whose lowest perceived point is under this r
 TOPOLOGY_WEIGHT = 0.1  # each piece beyond the template's adds this share of the distance to the objective
 LINK_STEPS = 1.5  # perceived points closer than this many sampling steps are one piece
 MIN_PIECE_SHARE = 0.02  # parts with fewer than this share of the points are noise, not pieces
+# A step_margin for the rule reasoner (its subgoal_step_margin option; off by default): each of an answer's (up to
+# 3) modifications must gain a third of the 2% the answer must gain together. Per step alone, a stack whose every
+# cluster is a little off (the chair, the pottery: about 1.5-2% a modification) is not sculpted (BENCHMARKS.md).
+STEP_MARGIN = 0.0067
 
 
 @dataclass
@@ -148,10 +154,15 @@ def candidates(n_clusters: int, exclude=()):
 
 def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modifications: int = 3,
                          margin: float = 0.02, min_gain_m: float = 2e-5, exclude=(),
-                         topology_weight: float = TOPOLOGY_WEIGHT) -> SearchResult:
+                         topology_weight: float = TOPOLOGY_WEIGHT, step_margin: float | None = None) -> SearchResult:
     """Best modifications for clusters (K, L, 3) metres toward the aligned template (T, 3) metres; none of
     ``exclude`` is proposed. ``distances`` are the objective: chamfer (m) raised by ``topology_weight``
-    per extra piece (module docstring); 0 leaves pieces out."""
+    per extra piece (module docstring); 0 leaves pieces out.
+
+    ``step_margin`` None: every chosen modification must gain ``margin`` (relative) on its own. Given: the
+    answer's modifications together must gain ``margin`` of the first distance, each at least ``step_margin``
+    (relative to the distance before it), so a shape that only changes by several small steps (a stack
+    whose every cluster is a little off) is still sculpted."""
     cur = np.asarray(clusters, dtype=np.float64)
     tmpl = np.asarray(template, dtype=np.float64)
     count = PieceCounter(cur) if topology_weight > 0 else None
@@ -177,9 +188,12 @@ def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modi
             if d < best_d - 1e-12:
                 best_mod, best_d, best_arr = mod, d, arr
         gain = dists[-1] - best_d
-        if best_mod is None or gain < max(margin * dists[-1], min_gain_m):
+        each = margin if step_margin is None else step_margin
+        if best_mod is None or gain < max(each * dists[-1], min_gain_m):
             break
         chosen.append(best_mod)
         dists.append(best_d)
         cur = best_arr
+    if step_margin is not None and chosen and dists[0] - dists[-1] < margin * dists[0]:
+        return SearchResult(done=True, modifications=[], distances=dists[:1])
     return SearchResult(done=not chosen, modifications=chosen, distances=dists)

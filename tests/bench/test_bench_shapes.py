@@ -48,6 +48,31 @@ def test_summary_gives_the_models_worth_against_the_rules():
     assert out["pipeline_model_to_rule_final_pct"] == pytest.approx(100 * float(np.median(ratios)))
 
 
+def test_summary_gives_the_effect_models_fidelity_over_the_pipelines_judged_actions():
+    rows = []
+    for i, shape in enumerate(SHAPES):
+        r = _row(shape, "pipeline", 0, 5.0, 4.5)
+        # two judged actions a shape: one truly closer, and one truly farther on the last two shapes
+        r.update(effect_predicted_mm=[-0.2, -0.1], effect_true_mm=[-0.3, 0.1 if i >= 6 else -0.1])
+        rows.append(r)
+    rows.append(_row("X", "oracle", 0, 5.0, 4.0))  # the oracle's actions are not the effect model's
+    out = summarize_rows(rows, [0])
+    assert out["pipeline_effect_judged_n"] == 16
+    assert out["pipeline_effect_closer_pct"] == pytest.approx(100 * 14 / 16)
+    assert out["pipeline_effect_predicted_mean_mm"] == pytest.approx(-0.15)
+    assert out["pipeline_effect_true_mean_mm"] == pytest.approx((8 * -0.3 + 6 * -0.1 + 2 * 0.1) / 16)
+    assert "pipeline_effect_judged_n" not in summarize_rows([_row("X", "pipeline", 0, 5.0, 4.5)], [0])
+
+
+def test_judged_prediction_is_the_made_candidates_predicted_change():
+    from bench.bench_shapes import judged_prediction
+
+    action = {"effect_model": [{"before_mm": 4.0, "after_mm": 3.9}, {"before_mm": 4.0, "after_mm": 3.7}]}
+    assert judged_prediction(action) == pytest.approx(-0.3)
+    assert judged_prediction({"kind": "press"}) is None
+    assert judged_prediction({"effect_model": "not used: the clay is in 3 pieces"}) is None
+
+
 def test_figures_end_with_their_unit():
     res = BenchResult("shapes", "ci")
     for name in ("x_oracle_pieces_n", "oracle_gain_median_pct", "x_oracle_final_mm"):

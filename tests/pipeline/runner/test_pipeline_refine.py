@@ -52,6 +52,18 @@ def test_pipeline_presses_after_it_places(line_trial):
     assert [e["outcome"] for e in refine] == ["press", "press"]
 
 
+def test_bench_pairs_each_judged_action_with_its_true_change(line_trial):
+    """bench.bench_shapes.measure_trial replays the trial: each action the effect model judged gets its
+    predicted change beside the true change of the particles' distance to goal.ply."""
+    from bench.bench_shapes import judged_prediction, measure_trial
+
+    m = measure_trial(line_trial)
+    judged = [s.action for s in TrialReader(line_trial).steps() if judged_prediction(s.action) is not None]
+    assert judged and len(m["effect_predicted_mm"]) == len(m["effect_true_mm"]) == len(judged)
+    assert m["effect_predicted_mm"] == [judged_prediction(a) for a in judged]
+    assert sum(m["effect_true_mm"]) == pytest.approx(m["final_mm"] - m["placed_mm"], abs=1e-9)
+
+
 def test_pipeline_trial_writes_its_goal_and_evaluation_measures_against_it(line_trial, tmp_path):
     r = TrialReader(line_trial)
     assert r.meta["goal"] == "goal.ply" and r.meta["goal_made"]["prior"] == "line"
@@ -444,3 +456,38 @@ def test_press_model_bad_input(tmp_path, checkpoint, press_checkpoint):
         PressPredictor.from_checkpoint(checkpoint)
     with pytest.raises(InputError, match="not grasps"):
         GraspPredictor.from_checkpoint(press_checkpoint)
+
+
+# --- which of a sub-goal answer's modifications is acted on ---------------------------------------------
+def test_subgoal_choice_best_acts_on_the_modification_predicted_closest(tmp_path, checkpoint):
+    """'best': every modification of the answer the robot can make is predicted, and the one the effect model
+    predicts brings the clay closest is made; the step records what it was chosen among."""
+    meta = run_trial(_cfg(checkpoint, max_refine_steps=1, subgoal_choice="best"), tmp_path / "t")
+    assert meta["status"] == "done", meta["reason"]
+    step = TrialReader(tmp_path / "t").steps()[-1]
+    among = step.action["chosen_among"]
+    assert len(among) >= 2
+    chosen = min(p["after_mm"] for p in step.action["effect_model"])
+    assert chosen == min(m["predicted_after_mm"] for m in among)
+    assert step.action["modification"] in [m["modification"] for m in among]
+
+
+def test_subgoal_choice_and_effect_target_bad_input():
+    with pytest.raises(InputError, match="subgoal_choice"):
+        TrialConfig(prompt="line", subgoal_choice="all").validate()
+    with pytest.raises(InputError, match="effect_target"):
+        TrialConfig(prompt="line", effect_target="volume").validate()
+    with pytest.raises(InputError, match="effect_min_gain"):
+        TrialConfig(prompt="line", effect_min_gain=1.5).validate()
+    TrialConfig(prompt="line", effect_target="solid", effect_min_gain=0.01, grasps="rule").validate()
+
+
+def test_effect_min_gain_refuses_what_the_model_predicts_too_little_of(tmp_path, checkpoint):
+    """effect_min_gain: an action must be predicted closer by that share; at 99% nothing is made, and each
+    refused modification is logged with the model's predictions (here on the 'solid' target)."""
+    meta = run_trial(_cfg(checkpoint, effect_target="solid", effect_min_gain=0.99), tmp_path / "t")
+    assert meta["status"] == "done", meta["reason"]
+    r = TrialReader(tmp_path / "t")
+    assert all(s.action["kind"] == "place" for s in r.steps())
+    refused = [e for e in r.events() if e["kind"] == "action_rejected"]
+    assert refused and all("predicts no candidate" in e["reason"] and e["effect_model"] for e in refused)

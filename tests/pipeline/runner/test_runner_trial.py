@@ -313,6 +313,7 @@ def test_bench_shapes_measures_the_oracle_line_on_its_particles(oracle_trial):
     assert m["actions_n"] == 1 and m["pieces_n"] == 1
     assert 1.0 < m["final_mm"] < m["placed_mm"] < 9.0
     assert m["gain_pct"] == pytest.approx(100 * (1 - m["final_mm"] / m["placed_mm"]))
+    assert m["effect_predicted_mm"] == m["effect_true_mm"] == []  # the oracle's search is not the effect model
 
 
 @pytest.mark.slow

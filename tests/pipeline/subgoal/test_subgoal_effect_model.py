@@ -68,6 +68,23 @@ def test_a_press_down_to_a_flat_target_scores_a_gain_and_one_above_the_clay_none
     assert pressed.to_dict()["before_mm"] == pytest.approx(above.to_dict()["before_mm"])
 
 
+def test_the_solid_score_compares_the_whole_clay_with_a_solid_target(ball_model):
+    """score_solid: all the model's particles against a solid cloud; a slab of the ball's volume is reached by
+    pressing the ball down to the slab's height, not by a press above the clay."""
+    m = ball_model
+    rng = np.random.default_rng(2)
+    volume = m.volume
+    h = 0.006  # a slab 6 mm high with the ball's volume: square of side sqrt(V / h)
+    side = float(np.sqrt(volume / h))
+    slab = np.column_stack([rng.uniform(-side / 2, side / 2, 3000), rng.uniform(-side / 2, side / 2, 3000),
+                            rng.uniform(0.0, h, 3000)])
+    pressed = m.score_solid(Press(0.0, 0.0, h, 0.0), slab)
+    above = m.score_solid(Press(0.0, 0.0, 0.03, 0.0), slab)
+    assert pressed.gain > 0.1 and above.gain == pytest.approx(0.0, abs=0.01)
+    assert pressed.before == pytest.approx(above.before)
+    assert m.particles.shape == (m.n, 3)
+
+
 def test_no_clay_seen_leaves_the_model_unavailable():
     from pipeline.world.config import load_preset
 

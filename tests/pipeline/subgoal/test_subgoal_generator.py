@@ -175,3 +175,32 @@ def test_expected_effect_keeps_the_clays_volume(mod):
     vol = lambda p: float(np.prod(np.ptp(p, axis=0)))  # noqa: E731
     assert vol(after) == pytest.approx(vol(box), rel=0.02)
     assert after[:, 2].min() == pytest.approx(box[:, 2].min())  # it rests where it rested
+
+
+def test_rule_search_step_margin_judges_the_answer_as_a_whole():
+    """With ``step_margin`` the answer's modifications together must gain ``margin``: a margin between the
+    best single step's gain and the three steps' together is refused step by step and accepted as a whole;
+    a margin above what the three steps gain together is refused either way."""
+    from pipeline.subgoal.search import greedy_modifications
+
+    squat = clusters_of([c for c in shape_prior("column").cells() if c[2] < 2])
+    template, _ = align_template(shape_prior("column").cloud, squat.reshape(-1, 3))
+    free = greedy_modifications(squat, template, max_modifications=3, margin=0.0, min_gain_m=0.0)
+    d = free.distances
+    assert len(d) == 4 and d[0] > d[1] > d[2] > d[3]
+    first, total = 1 - d[1] / d[0], 1 - d[3] / d[0]
+    between = (first + total) / 2
+    assert greedy_modifications(squat, template, margin=between).done
+    whole = greedy_modifications(squat, template, margin=between, step_margin=1e-4, min_gain_m=0.0)
+    assert not whole.done and len(whole.modifications) == 3
+    assert 1 - whole.distances[-1] / whole.distances[0] >= between
+    assert greedy_modifications(squat, template, margin=total * 1.01, step_margin=1e-4, min_gain_m=0.0).done
+
+
+def test_rule_reasoner_takes_the_step_margin_as_an_option():
+    backend = make_backend("rule", subgoal_margin=0.05, subgoal_step_margin=0.001)
+    assert backend.subgoal_margin == 0.05 and backend.subgoal_step_margin == 0.001
+    from pipeline.subgoal.search import STEP_MARGIN
+
+    assert make_backend("rule").subgoal_step_margin is None  # each modification by the margin alone
+    assert make_backend("rule", subgoal_step_margin=STEP_MARGIN).subgoal_step_margin == STEP_MARGIN
