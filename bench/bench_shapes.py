@@ -112,11 +112,10 @@ def measure_trial(trial: str | Path) -> dict:
 def judged_prediction(action: dict) -> float | None:
     """The effect model's predicted change (mm) of the distance it scored, for the candidate a step made (its
     best-predicted one), or None where the model did not judge the step."""
-    preds = action.get("effect_model")
-    if not isinstance(preds, list) or not preds:
-        return None
-    best = min(preds, key=lambda p: p["after_mm"])
-    return float(best["after_mm"] - best["before_mm"])
+    from pipeline.subgoal.effect_model import made_candidate
+
+    best = made_candidate(action.get("effect_model"))
+    return None if best is None else float(best["after_mm"] - best["before_mm"])
 
 
 def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:

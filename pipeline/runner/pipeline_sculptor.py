@@ -116,24 +116,28 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
 
     shape_goal = None
 
-    def shape_target() -> np.ndarray:
-        """The prior's smooth shape (pipeline.prior.goal) for the planned cells, its visible surface aligned to
-        the clay as perceived now (pipeline.prior.align): what the effect model's predictions are scored on."""
+    def smooth_goal():
+        """The prior's smooth shape (pipeline.prior.goal) for the planned cells, made once."""
         nonlocal shape_goal
-        from pipeline.prior.align import align_template
         from pipeline.prior.goal import goal_for
 
         if shape_goal is None:
             shape_goal = goal_for(cfg.prompt, plan["cells"], prior=cfg.prior, seed=cfg.seed)
-        return align_template(shape_goal.surface, clay)[0]
+        return shape_goal
 
-    def solid_target(m) -> np.ndarray:
-        """The prior's smooth shape as a solid (pipeline.prior.goal) aligned to the effect model's clay: what its
-        predictions are scored on with ``effect_target='solid'``."""
+    def shape_target() -> np.ndarray:
+        """The smooth shape's visible surface aligned to the clay as perceived now (pipeline.prior.align): what
+        the effect model's predictions are scored on."""
         from pipeline.prior.align import align_template
 
-        shape_target()  # makes shape_goal
-        return align_template(shape_goal.cloud, m.particles)[0]
+        return align_template(smooth_goal().surface, clay)[0]
+
+    def solid_target(m) -> np.ndarray:
+        """The smooth shape as a solid aligned to the effect model's clay: what its predictions are scored on
+        with ``effect_target='solid'``."""
+        from pipeline.prior.align import align_template
+
+        return align_template(smooth_goal().cloud, m.particles)[0]
 
     def pieces_apart(view, target) -> str | None:
         """Why the effect model is not used now, or None: while the perceived clay (the reasoner's view of it,
@@ -240,13 +244,16 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 action, info = out[0]  # too little of the clay seen to fill it: the geometric check alone
                 return action, {**info, "effect_model": f"unavailable: the perceived shell filled "
                                                         f"{m.filled_share:.0%} of the clay's volume"}
-            if cfg.effect_target == "solid" and judging.get("solid_step") != step:
-                judging["solid"], judging["solid_step"] = solid_target(m), step
+            if cfg.effect_target == "solid":
+                if judging.get("solid_step") != step:
+                    judging["solid"], judging["solid_step"] = solid_target(m), step
+                score = lambda a: m.score_solid(a, judging["solid"])  # noqa: E731
+            else:
+                score = lambda a: m.score(a, judging["target"])  # noqa: E731
             scored = []
             for action, info in out:
                 try:
-                    scored.append((m.score_solid(action, judging["solid"]) if cfg.effect_target == "solid"
-                                   else m.score(action, judging["target"]), action, info))
+                    scored.append((score(action), action, info))
                 except (InputError, SimulationDiverged) as e:
                     tried.append({"action": action.to_dict(), "chosen_by": info["chosen_by"],
                                   "reason": f"the effect model could not simulate it: {e}"})
@@ -265,9 +272,11 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         return best[1], {**best[2], "effect_model": predictions, **({"rejected_grasps": tried} if tried else {})}
 
     def predicted_after(info: dict) -> float:
-        """The effect model's predicted distance (mm) after an accepted action (its best candidate's)."""
-        preds = info.get("effect_model")
-        return min(p["after_mm"] for p in preds) if isinstance(preds, list) and preds else math.inf
+        """The effect model's predicted distance (mm) after an accepted action (the candidate it made)."""
+        from pipeline.subgoal.effect_model import made_candidate
+
+        made = made_candidate(info.get("effect_model"))
+        return made["after_mm"] if made else math.inf
 
     last: dict = {}  # the modification acted on at the previous iteration, its sub-goal cluster and distance
 

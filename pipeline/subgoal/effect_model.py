@@ -80,6 +80,15 @@ def visible_surface(particles: np.ndarray, spacing: float) -> np.ndarray:
     return p[keep] if keep.any() else p
 
 
+def made_candidate(predictions) -> dict | None:
+    """Of a step's recorded predictions (``action.json``'s ``effect_model``: a list of ``Scored.to_dict()`` with
+    ``chosen_by``), the candidate the model chose: the one predicted closest; None where the model did not judge
+    the step (no list: it was not used, or was unavailable)."""
+    if not isinstance(predictions, list) or not predictions:
+        return None
+    return min(predictions, key=lambda p: p["after_mm"])
+
+
 class EffectModel:
     """A simulated copy of the perceived clay on which candidate actions are tried (module docstring).
 

@@ -176,6 +176,7 @@ def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modi
     d0 = objective(cur, chamfer(cur.reshape(-1, 3), tmpl))
     dists = [d0]
     chosen: list[Modification] = []
+    each = margin if step_margin is None else step_margin  # what each modification must gain
     for _ in range(max_modifications):
         best_mod, best_d, best_arr = None, dists[-1], None
         for mod in candidates(len(cur), exclude):
@@ -188,7 +189,6 @@ def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modi
             if d < best_d - 1e-12:
                 best_mod, best_d, best_arr = mod, d, arr
         gain = dists[-1] - best_d
-        each = margin if step_margin is None else step_margin
         if best_mod is None or gain < max(each * dists[-1], min_gain_m):
             break
         chosen.append(best_mod)
