@@ -14,7 +14,11 @@ parts. Grasp candidates compare the clay's run with the goal's in the slab the f
 each closing direction (a sculptor thins what is too thick and flattens round flanks against flat
 faces); press candidates bring the clay down to the goal's top where clay stands above it (presses
 where the goal has nothing would only spread the clay further out). Candidates are taken in turns
-across places, so the few simulated per step cover the clay. The search sees the simulator's particles (what
+across places, so the few simulated per step cover the clay. While the clay is in more pieces than the
+goal and no pass has been made, whole-shape join passes (``join_passes``: squeeze every ball of a bar across
+it, then press every column along the bar) are candidates too, compared by the objective they reach after
+all their actions; the one chosen is made over as many steps as it has actions (each step records the
+rest as "then", so an interrupted trial resumes inside it). The search sees the simulator's particles (what
 a human sculptor knows of the real clay); the recorded steps go through the same cameras and
 perception as the pipeline's.
 """
@@ -28,7 +32,7 @@ import numpy as np
 from pipeline.common.io import read_json
 from pipeline.common.seeding import make_rng
 from pipeline.trial import TrialReader, TrialWriter, layout
-from pipeline.world.base import ACTION_BOUNDS, PRESS_BOUNDS, Grasp, Press, wrap_rz
+from pipeline.world.base import ACTION_BOUNDS, CELL_SIZE, PRESS_BOUNDS, Grasp, Press, wrap_rz
 
 from .config import TrialConfig
 from .stages import Decision, TrialFailed, coarse_stage, refine_stage
@@ -36,6 +40,7 @@ from .steps import Timings
 
 SEARCH_POINTS = 8192  # at most this many points of the clay and of the goal enter the search's distance
 TOPOLOGY_WEIGHT = 0.05  # each clay piece beyond the goal's pieces adds this share to the search's distance
+GOAL_MIN_SHARE = 0.01  # parts of the goal cloud with fewer than this share of its points are not pieces
 SHAPING_TURNS = 8  # closing directions tried at each centre: every 22.5 degrees
 FLATTEN = (0.9, 0.8)  # where the goal is as wide as the clay: fingertip distance / clay width
 MIN_BAND, MIN_GAP = 0.0025, 0.003  # metres: run_width's least band about the axis and largest gap
@@ -44,6 +49,11 @@ PRESS_TURNS = 4  # pad rotations tried at each centre: every 45 degrees
 HEIGHT_BIN = 0.0025  # m, x-y bins of the goal's height map
 PRESS_EXCESS_MIN = 0.001  # m: a press is tried where clay stands at least this far above the goal's top
 PROTECT = 0.003  # m: where the goal under the pad is taller than its median top by more, press to its highest
+# the join pass (join_passes), tried while the clay is in more pieces than the goal
+PASS_ELONGATED = 1.5  # a column is on a bar where the goal's x-y spread about it is this much longer than wide
+PASS_RADIUS = 0.012  # m: the goal's points within this x-y distance of a column's centre give its bar's axis
+PASS_SQUEEZE = 0.55  # the pass's squeeze: fingertip distance as a share of a cell, across the bar
+PASS_DEEPER = (0.0, 0.0015)  # m under the goal's top that the pass's presses go (one plan each)
 
 
 def _subsample(points: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -68,7 +78,7 @@ class SearchObjective:
     """What the oracle's search lowers: goal_distance * (1 + TOPOLOGY_WEIGHT * extra pieces), where extra
     pieces are the clay's pieces (pipeline.geometry.pieces with the world's coupling link,
     pipeline.world.coupling: clay the simulator moves as one body is one piece; fragments under a tenth
-    of a ball ignored) beyond the goal's own."""
+    of a ball ignored) beyond the goal's own (parts under GOAL_MIN_SHARE of its points ignored)."""
 
     def __init__(self, goal: np.ndarray, world_config, seed: int = 0):
         from pipeline.geometry.pieces import count_pieces
@@ -77,7 +87,8 @@ class SearchObjective:
         self.goal, self.seed = np.asarray(goal, np.float64), seed
         self.link = coupling_link(world_config)
         self.min_points = max(1, round(0.1 * world_config.particles_per_ball))
-        self.goal_pieces = count_pieces(self.goal, self.link)
+        # the goal's stray samples (a pyramid's goal has a dozen single points a link apart) are no pieces
+        self.goal_pieces = count_pieces(self.goal, self.link, max(1, round(GOAL_MIN_SHARE * len(self.goal))))
 
     def pieces(self, particles: np.ndarray) -> int:
         from pipeline.geometry.pieces import count_pieces
@@ -308,17 +319,83 @@ def follow_up_press(particles: np.ndarray, goal_tops_map: dict, grasp: Grasp, cf
     return found[0] if found is not None else None
 
 
-def _search(world, objective: SearchObjective, candidates, follow_up=None) -> tuple[list, float, float, int]:
-    """Try each candidate (Grasp or Press) on a copy of ``world``'s state; where ``follow_up(particles,
-    action)`` gives a second action after a grasp, the pair too. Returns (best plan: the actions in order,
-    its objective, the current objective, actions simulated). Refused or diverging candidates are skipped;
-    plans are compared by the objective they reach."""
+def bar_axis(goal: np.ndarray, x: float, y: float) -> tuple[float, float]:
+    """The goal's local bar at (x, y): (angle of its x-y principal axis, rad; its spread's long/short ratio)
+    over the goal points within PASS_RADIUS; (0, 1) where fewer than three lie there."""
+    g = np.asarray(goal, np.float64)
+    near = g[np.hypot(g[:, 0] - x, g[:, 1] - y) < PASS_RADIUS, :2]
+    if len(near) < 3:
+        return 0.0, 1.0
+    q = near - near.mean(0)
+    w, v = np.linalg.eigh(q.T @ q)
+    return float(math.atan2(v[1, 1], v[0, 1])), float(w[1] / max(w[0], 1e-12))
+
+
+def join_passes(particles: np.ndarray, goal: np.ndarray, cells, cfg, limits: dict) -> list[list]:
+    """Whole-shape plans that join balls placed on a bar's diagonal (an X's): squeeze every ball of a bar
+    across the bar (PASS_SQUEEZE of a cell, the clay flows along it into the gaps to its neighbours), then
+    press every column of the plan down to the goal's top (and PASS_DEEPER under it) with the pads along the
+    goal's bar there, so the clay spreads along the bar and the seams close; one plan per depth. A greedy
+    search of single actions does not find this: each squeeze alone raises the clay (farther from the
+    goal) and each press alone leaves the seams a few millimetres open. [] without bars or presses."""
+    from pipeline.world.base import cell_center
+
+    lo = {k: b[0] for k, b in ACTION_BOUNDS.items()}
+    hi = {k: b[1] for k, b in ACTION_BOUNDS.items()}
+    z_min = max(limits.get("z_min") or lo["z"], lo["z"])
+    tops = goal_tops(goal)
+    pts = np.asarray(particles, np.float64)
+    columns = sorted({(int(c[0]), int(c[1])) for c in cells})
+    squeezes, presses = [], {dz: [] for dz in PASS_DEEPER}
+    for i, j in columns:
+        cx, cy = (float(v) for v in cell_center((i, j, 0))[:2])
+        angle, ratio = bar_axis(goal, cx, cy)
+        if ratio >= PASS_ELONGATED:
+            z = float(np.clip(width_height(pts, np.array([cx, cy, 0.5 * CELL_SIZE])), z_min + 1e-4, hi["z"]))
+            squeezes.append(Grasp(float(np.clip(cx, lo["x"], hi["x"])), float(np.clip(cy, lo["y"], hi["y"])), z,
+                                  wrap_rz(angle + math.pi / 2), float(np.clip(PASS_SQUEEZE * CELL_SIZE, lo["d"], hi["d"]))))
+        found = press_to_goal(pts, tops, cx, cy, angle + math.pi / 2, cfg)
+        if found is not None:
+            for dz in PASS_DEEPER:
+                press = found[0]
+                presses[dz].append(Press(press.x, press.y, max(press.z - dz, PRESS_BOUNDS["z"][0]), press.rz))
+    if not squeezes:
+        return []
+    return [squeezes + presses[dz] for dz in PASS_DEEPER if presses[dz]]
+
+
+def _search(world, objective: SearchObjective, candidates, follow_up=None) -> tuple[list, float, float, int, bool]:
+    """Try each candidate (a Grasp or Press, or a whole-shape pass: a list of them, made in order) on a copy
+    of ``world``'s state; where ``follow_up(particles, action)`` gives a second action after a grasp, the
+    pair too. Returns (best plan: the actions in order, its objective, the current objective, actions
+    simulated, whether the best is a pass). Refused or diverging candidates are skipped (in a pass, a
+    refused action); plans are compared by the objective they reach."""
+    from pipeline.common.errors import InputError
     from pipeline.world.actions import execute, record_of
 
     current = objective(world.particles())
     snap = world.snapshot()
-    best, best_d, tried = [], current, 0
-    for action in candidates:
+    best, best_d, tried, is_pass = [], current, 0, False
+    for candidate in candidates:
+        if isinstance(candidate, list):  # a whole-shape plan (join_passes)
+            made = []
+            for action in candidate:
+                try:
+                    execute(world, record_of(action))
+                except InputError:  # refused before moving (nothing under it): the plan goes on without it
+                    continue
+                except Exception:  # diverged: the plan is dropped
+                    made = []
+                    break
+                made.append(action)
+                tried += 1
+            if made:
+                dist = objective(world.particles())
+                if dist < best_d:
+                    best, best_d, is_pass = made, dist, True
+            world.restore(snap)
+            continue
+        action = candidate
         try:
             execute(world, record_of(action))
         except Exception:  # refused or diverged on this candidate: skip it
@@ -327,7 +404,7 @@ def _search(world, objective: SearchObjective, candidates, follow_up=None) -> tu
         tried += 1
         dist = objective(world.particles())
         if dist < best_d:
-            best, best_d = [action], dist
+            best, best_d, is_pass = [action], dist, False
         second = follow_up(world.particles(), action) if follow_up is not None and isinstance(action, Grasp) else None
         if second is not None:
             try:
@@ -335,11 +412,11 @@ def _search(world, objective: SearchObjective, candidates, follow_up=None) -> tu
                 tried += 1
                 dist = objective(world.particles())
                 if dist < best_d:
-                    best, best_d = [action, second], dist
+                    best, best_d, is_pass = [action, second], dist, False
             except Exception:
                 pass
         world.restore(snap)
-    return best, best_d, current, tried
+    return best, best_d, current, tried, is_pass
 
 
 def oracle_cells(cfg: TrialConfig, writer: TrialWriter) -> list:
@@ -367,8 +444,22 @@ def oracle_cells(cfg: TrialConfig, writer: TrialWriter) -> list:
     return read_json(path)["cells"]
 
 
+def planned_rest(record: dict) -> list:
+    """The actions still to make of the plan a recorded step belongs to (its "then": the records of the
+    rest, or, in trials recorded before join passes, the one press that completes a squeeze)."""
+    from pipeline.world.actions import from_record
+
+    then = record.get("then")
+    if not then:
+        return []
+    if isinstance(then, dict):
+        return [Press(**then)]
+    return [from_record(r) for r in then]
+
+
 def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step=None) -> None:
     """Place the plan's cells, then refine by grasp and press search toward goal.ply (module docstring)."""
+    from pipeline.world.actions import record_of
     from pipeline.world.limits import world_limits
 
     from .goal import trial_goal
@@ -385,12 +476,16 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
     tops = goal_tops(goal)
     follow_up = (lambda parts, g: follow_up_press(parts, tops, g, world.config)) if world.can_press else None
     steps = TrialReader(writer.root).steps()
-    then = steps[-1].action.get("then") if steps else None  # a planned second action still to do (resume)
-    pending: list = [Press(**then)] if then and len(steps) > len(cells) else []
+    pending: list = planned_rest(steps[-1].action) if len(steps) > len(cells) else []  # resume: a plan's rest
+    passes = {"made": any(s.action.get("join_pass") for s in steps)}
 
     def decide(it: int, obs) -> Decision:
-        if pending:  # the second action of a plan chosen at the last step (searched then, on this state)
-            return Decision("act", pending.pop(0), {"planned": "second action of the previous step's plan"})
+        if pending:  # the rest of a plan chosen at an earlier step (searched then, on that state)
+            action = pending.pop(0)
+            details = {"planned": "the next action of an earlier step's plan"}
+            if pending:
+                details["then"] = [record_of(a) for a in pending]
+            return Decision("act", action, details)
         with timings.stage("oracle_search"):
             rng = make_rng(cfg.seed, "oracle-candidates", it)
             parts = world.particles()
@@ -399,14 +494,19 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
                                                 plate=plate)
             if world.can_press:
                 candidates += candidate_presses(parts, goal, cfg.oracle_presses, world.config, rng, cells=cells)
-            plan, best_d, current, tried = _search(world, objective, candidates, follow_up)
+                if not passes["made"] and objective.pieces(parts) > objective.goal_pieces:
+                    candidates += join_passes(parts, goal, cells, world.config, limits)
+            plan, best_d, current, tried, is_pass = _search(world, objective, candidates, follow_up)
         if not plan or (current - best_d) < cfg.oracle_min_gain * current:
             return Decision("done", reason=f"no candidate of {tried} lowers the search objective {current:.6f} "
                                            f"by {cfg.oracle_min_gain:.1%}")
         details = {"objective_before": current, "objective_expected": best_d, "actions_simulated": tried}
+        if is_pass:
+            details["join_pass"] = len(plan)
+            passes["made"] = True
         if len(plan) > 1:
             pending.extend(plan[1:])
-            details["then"] = plan[1].to_dict()
+            details["then"] = [record_of(a) for a in plan[1:]]
         return Decision("act", plan[0], details)
 
     refine_stage(cfg, writer, rec, decide, on_step)

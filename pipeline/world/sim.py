@@ -59,14 +59,17 @@ class SimWorld(ClayWorld):
         return self.solver.n * self.config.particle_volume
 
     def snapshot(self) -> dict:
-        """A copy of the full simulation state (particles, time), for ``restore``."""
-        return {"state": self.solver.state(), "time": self.solver.time, "balls": list(self.balls)}
+        """A copy of the full simulation state (particles, time, the actions made), for ``restore``."""
+        return {"state": self.solver.state(), "time": self.solver.time, "balls": list(self.balls),
+                "history": len(self.history)}
 
     def restore(self, snap: dict) -> None:
-        """Return to a state from ``snapshot``."""
+        """Return to a state from ``snapshot``: the actions tried since are forgotten too, so an observation
+        after a search on copies of the state (the oracle's) draws the noise a replay of the trial draws."""
         self.solver.set_state(snap["state"])
         self.solver.time = snap["time"]
         self.balls = list(snap["balls"])
+        del self.history[snap.get("history", len(self.history)):]
 
     @property
     def substeps_run(self) -> int:

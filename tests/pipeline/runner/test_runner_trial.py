@@ -410,3 +410,121 @@ def test_an_oracle_trial_does_not_load_torch(tmp_path):
             "assert m['status'] == 'done', m; assert 'torch' not in sys.modules, 'torch was imported'")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
+
+
+def _x_world_and_goal(preset: str = "ci"):
+    from pipeline.prior import shape_prior
+    from pipeline.prior.goal import goal_for
+    from pipeline.world.sim import SimWorld
+
+    cells = shape_prior("X", seed=0).cells()
+    goal = np.asarray(goal_for("X", cells).cloud, np.float64)
+    world = SimWorld(preset, seed=0)
+    for c in cells:
+        world.place_ball(c)
+    return world, cells, goal
+
+
+def test_the_join_pass_squeezes_each_ball_of_a_bar_across_it_then_presses_along_it():
+    """An X's join pass: a squeeze at each of its eight arm balls with the closing axis across that ball's
+    diagonal (none at the crossing, where the goal is no bar), then a press at every column with the pads
+    along the bar (closing axis across it), one plan per depth, the deeper one PASS_DEEPER lower."""
+    from pipeline.runner.oracle import PASS_DEEPER, PASS_SQUEEZE, join_passes
+    from pipeline.world.base import CELL_SIZE, Grasp, Press, cell_center
+    from pipeline.world.limits import world_limits
+
+    world, cells, goal = _x_world_and_goal()
+    plans = join_passes(world.particles(), goal, cells, world.config, world_limits(world))
+    assert len(plans) == len(PASS_DEEPER)
+    for plan in plans:
+        squeezes = [a for a in plan if isinstance(a, Grasp)]
+        presses = [a for a in plan if isinstance(a, Press)]
+        assert plan == squeezes + presses and len(squeezes) == 8 and len(presses) == 9
+        for g in squeezes:
+            i, j = (int(round(v / CELL_SIZE)) + 2 for v in (g.x, g.y))
+            assert (i, j) != (2, 2)
+            bar = np.array([1.0, 1.0]) if (i - 2) == (j - 2) else np.array([1.0, -1.0])
+            assert abs(np.dot([np.cos(g.rz), np.sin(g.rz)], bar / np.sqrt(2))) < 0.2  # closing across the bar
+            assert abs(g.d - PASS_SQUEEZE * CELL_SIZE) < 1e-9
+            assert np.allclose((g.x, g.y), cell_center((i, j, 0))[:2])
+        for p in presses:
+            if (round(p.x, 4), round(p.y, 4)) != (0.0, 0.0):
+                i, j = (int(round(v / CELL_SIZE)) + 2 for v in (p.x, p.y))
+                bar = np.array([1.0, 1.0]) if (i - 2) == (j - 2) else np.array([1.0, -1.0])
+                assert abs(np.dot([np.cos(p.rz), np.sin(p.rz)], bar / np.sqrt(2))) < 0.2
+    deep, shallow = ([a.z for a in plan if isinstance(a, Press)] for plan in (plans[1], plans[0]))
+    assert np.allclose(np.array(shallow) - np.array(deep), PASS_DEEPER[1] - PASS_DEEPER[0])
+
+
+def test_the_join_pass_joins_an_x_and_brings_it_closer_to_its_goal():
+    """Made in the ci world, the pass leaves the X's nine placed balls in fewer pieces (the simulator's
+    coupling link) and closer to the smooth goal than placed."""
+    from pipeline.geometry.distances import chamfer
+    from pipeline.geometry.pieces import count_pieces
+    from pipeline.runner.oracle import join_passes
+    from pipeline.world.actions import execute, record_of
+    from pipeline.world.coupling import coupling_link
+    from pipeline.world.limits import world_limits
+
+    world, cells, goal = _x_world_and_goal()
+    link = coupling_link(world.config)
+    placed = np.asarray(world.particles(), np.float64)
+    assert count_pieces(placed, link, 40) == 9
+    for action in join_passes(placed, goal, cells, world.config, world_limits(world))[0]:
+        execute(world, record_of(action))
+    after = np.asarray(world.particles(), np.float64)
+    assert count_pieces(after, link, 40) < 9
+    assert chamfer(after, goal) < 0.9 * chamfer(placed, goal)
+
+
+def test_an_oracle_plan_rest_is_read_back_from_its_step_record():
+    """What an interrupted oracle still has to make of its plan: the records in "then", or the one press of
+    a trial recorded before whole-shape passes."""
+    from pipeline.runner.oracle import planned_rest
+    from pipeline.world.actions import record_of
+    from pipeline.world.base import Grasp, Press
+
+    rest = [Grasp(0.0, 0.01, 0.011, 0.3, 0.008), Press(0.01, 0.0, 0.006, -0.2)]
+    assert planned_rest({"kind": "grasp", "then": [record_of(a) for a in rest]}) == rest
+    assert planned_rest({"kind": "grasp", "then": rest[1].to_dict()}) == [rest[1]]
+    assert planned_rest({"kind": "press"}) == []
+
+
+def test_the_oracle_counts_a_smooth_goal_as_one_piece_at_every_preset():
+    """The oracle's topology term counts the clay's pieces beyond the goal's: at `default` (3.2 mm link) the
+    pyramid's and the pottery's goal clouds hold stray samples a link from the rest, which are no pieces."""
+    from pipeline.prior import shape_prior
+    from pipeline.prior.goal import goal_for
+    from pipeline.runner.oracle import SearchObjective
+    from pipeline.world.config import load_preset
+
+    for preset in ("ci", "default"):
+        cfg = load_preset(preset, {})
+        for shape in ("pyramid", "pottery", "column", "X"):
+            cells = shape_prior(shape, seed=0).cells()
+            assert SearchObjective(goal_for(shape, cells).cloud, cfg).goal_pieces == 1, (preset, shape)
+
+
+def test_an_oracle_killed_inside_its_join_pass_resumes_inside_it(tmp_path):
+    """The X's oracle chooses the join pass at its first refinement step at `ci`; killed after the pass's
+    second action, the resumed trial makes the rest of the pass, and equals the uninterrupted trial."""
+    cfg = TrialConfig(prompt="X", seed=0, preset="ci", source="oracle", max_refine_steps=4, render_cameras=("iso",))
+    assert run_trial(cfg, tmp_path / "whole")["status"] == "done"
+    steps = TrialReader(tmp_path / "whole").steps()
+    first = steps[9].action
+    assert first.get("join_pass", 0) > 4 and len(first["then"]) == first["join_pass"] - 1
+    assert [len(s.action["then"]) for s in steps[10:13]] == [len(first["then"]) - k for k in (1, 2, 3)]
+    made = []
+
+    def kill_after_two(i, info):
+        if info["kind"] != "place":
+            made.append(i)
+            if len(made) == 2:
+                raise Killed()
+
+    with pytest.raises(Killed):
+        run_trial(cfg, tmp_path / "cut", on_step=kill_after_two)
+    assert len(TrialReader(tmp_path / "cut").steps()) == 11
+    assert run_trial(config_of_trial(tmp_path / "cut"), tmp_path / "cut", resume=True)["status"] == "done"
+    a, b = _digest(tmp_path / "whole"), _digest(tmp_path / "cut")
+    assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k] and not k.endswith(".png")] == []

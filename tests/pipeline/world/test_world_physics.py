@@ -291,3 +291,18 @@ def test_squeeze_result_agrees_across_presets():
     for preset in ("ci", "default"):
         np.testing.assert_allclose(shapes[preset], shapes["fine"], atol=0.0035)
     np.testing.assert_allclose(shapes["default"], shapes["fine"], atol=0.0015)
+
+
+def test_restore_forgets_the_actions_tried_since_the_snapshot(one_ball):
+    """A search tries actions on copies of the state (the oracle's): after restore the world's history,
+    and so the noise of its next observation, is what it was at the snapshot, as in a replay without the
+    tries."""
+    world, snap = one_ball
+    world.restore(snap)
+    plain = world.observe()
+    n = len(world.history)
+    world.grasp(SQUEEZE)
+    world.restore(snap)
+    assert len(world.history) == n
+    again = world.observe()
+    assert np.array_equal(np.asarray(plain.points), np.asarray(again.points))
