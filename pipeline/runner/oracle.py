@@ -182,12 +182,13 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
     narrower and lies within the clay's, the fingertips close on the goal's run, centred on it, to its
     width (the clay is squeezed to it, and flows along the other axes, into the gaps between balls; a
     column's arms are pushed in to the column's width, not each arm to a chord of its edge: a centre
-    must lie inside the goal across the closing axis by a quarter of the goal's run), and halfway
-    there at half the rank; where it is as wide, a gentle squeeze (FLATTEN) at the centre flattens the
+    must lie inside the goal across the closing axis by a quarter of the goal's run, or of its run across
+    where that is shorter), and halfway there at half the rank; where it is as wide, a gentle squeeze (FLATTEN) at the centre flattens the
     ball's round flank against the goal's flat face. Candidates are ranked by the share of the clay's
     width that the goal lacks; at each centre the goal's thinnest direction comes first (a sculptor
-    thins a bar across it, not along a diagonal), other directions at half weight and less, with a
-    little noise to break ties.
+    thins a bar across it, not along a diagonal), other directions at half weight and less, except a
+    squeeze along a bar whose clay runs past the goal's at both ends (it shortens the whole bar: a line
+    of balls is longer than its smooth goal), with a little noise to break ties.
     """
     pts = np.asarray(particles, np.float64)
     goal = np.asarray(goal, np.float64)
@@ -217,9 +218,13 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
                 if grun[0] < crun[0] - sp_clay or grun[1] > crun[1] + sp_clay:
                     continue  # the goal's run reaches past the clay's: closing on it would not meet it there
                 across = run_interval(goal, c, rz + math.pi / 2, sp_goal)
-                if across is None or across[0] > -gw / 4 or across[1] < gw / 4:
+                if across is None or across[0] > -min(gw, across[1] - across[0]) / 4 \
+                        or across[1] < min(gw, across[1] - across[0]) / 4:
                     continue  # the centre is at the goal's edge: its run there is a chord, not a thin part
-                primary = gw <= 1.02 * thinnest
+                # a squeeze along a bar whose clay runs past the goal at both ends shortens the whole bar:
+                # as much a thinning as one across it
+                whole = crun[0] < grun[0] - sp_clay and crun[1] > grun[1] + sp_clay and gw > 2 * thinnest
+                primary = gw <= 1.02 * thinnest or whole
                 shift = 0.5 * (grun[0] + grun[1])
                 score = (1.0 - gw / cw) * (1.0 if primary else 0.5 * thinnest / gw)
                 options = [(score, gw, shift), (0.5 * score, 0.5 * (gw + cw), shift)]  # and halfway there
@@ -352,24 +357,28 @@ def join_passes(particles: np.ndarray, goal: np.ndarray, cells, cfg, limits: dic
         angle, ratio = bar_axis(goal, cx, cy)
         if ratio >= PASS_ELONGATED:
             z = float(np.clip(width_height(pts, np.array([cx, cy, 0.5 * CELL_SIZE])), z_min + 1e-4, hi["z"]))
+            d = float(np.clip(PASS_SQUEEZE * CELL_SIZE, lo["d"], hi["d"]))
             squeezes.append(Grasp(float(np.clip(cx, lo["x"], hi["x"])), float(np.clip(cy, lo["y"], hi["y"])), z,
-                                  wrap_rz(angle + math.pi / 2), float(np.clip(PASS_SQUEEZE * CELL_SIZE, lo["d"], hi["d"]))))
+                                  wrap_rz(angle + math.pi / 2), d))
         found = press_to_goal(pts, tops, cx, cy, angle + math.pi / 2, cfg)
         if found is not None:
+            press = found[0]
             for dz in PASS_DEEPER:
-                press = found[0]
                 presses[dz].append(Press(press.x, press.y, max(press.z - dz, PRESS_BOUNDS["z"][0]), press.rz))
     if not squeezes:
         return []
     return [squeezes + presses[dz] for dz in PASS_DEEPER if presses[dz]]
 
 
-def _search(world, objective: SearchObjective, candidates, follow_up=None) -> tuple[list, float, float, int, bool]:
+def _search(world, objective: SearchObjective, candidates, follow_up=None,
+            max_actions: int | None = None) -> tuple[list, float, float, int, bool]:
     """Try each candidate (a Grasp or Press, or a whole-shape pass: a list of them, made in order) on a copy
     of ``world``'s state; where ``follow_up(particles, action)`` gives a second action after a grasp, the
     pair too. Returns (best plan: the actions in order, its objective, the current objective, actions
     simulated, whether the best is a pass). Refused or diverging candidates are skipped (in a pass, a
-    refused action); plans are compared by the objective they reach."""
+    refused action); plans are compared by the objective they reach; plans of more than ``max_actions``
+    (the steps left) are not tried: cut short by the step budget, a squeeze without its press leaves the
+    clay taller than it found it."""
     from pipeline.common.errors import InputError
     from pipeline.world.actions import execute, record_of
 
@@ -378,6 +387,8 @@ def _search(world, objective: SearchObjective, candidates, follow_up=None) -> tu
     best, best_d, tried, is_pass = [], current, 0, False
     for candidate in candidates:
         if isinstance(candidate, list):  # a whole-shape plan (join_passes)
+            if max_actions is not None and len(candidate) > max_actions:
+                continue
             made = []
             for action in candidate:
                 try:
@@ -405,7 +416,8 @@ def _search(world, objective: SearchObjective, candidates, follow_up=None) -> tu
         dist = objective(world.particles())
         if dist < best_d:
             best, best_d, is_pass = [action], dist, False
-        second = follow_up(world.particles(), action) if follow_up is not None and isinstance(action, Grasp) else None
+        pairs = follow_up is not None and isinstance(action, Grasp) and (max_actions is None or max_actions >= 2)
+        second = follow_up(world.particles(), action) if pairs else None
         if second is not None:
             try:
                 execute(world, record_of(second))
@@ -496,7 +508,8 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
                 candidates += candidate_presses(parts, goal, cfg.oracle_presses, world.config, rng, cells=cells)
                 if not passes["made"] and objective.pieces(parts) > objective.goal_pieces:
                     candidates += join_passes(parts, goal, cells, world.config, limits)
-            plan, best_d, current, tried, is_pass = _search(world, objective, candidates, follow_up)
+            plan, best_d, current, tried, is_pass = _search(world, objective, candidates, follow_up,
+                                                            max_actions=int(cfg.max_refine_steps) - it)
         if not plan or (current - best_d) < cfg.oracle_min_gain * current:
             return Decision("done", reason=f"no candidate of {tried} lowers the search objective {current:.6f} "
                                            f"by {cfg.oracle_min_gain:.1%}")

@@ -506,13 +506,14 @@ def test_the_oracle_counts_a_smooth_goal_as_one_piece_at_every_preset():
 
 
 def test_an_oracle_killed_inside_its_join_pass_resumes_inside_it(tmp_path):
-    """The X's oracle chooses the join pass at its first refinement step at `ci`; killed after the pass's
-    second action, the resumed trial makes the rest of the pass, and equals the uninterrupted trial."""
-    cfg = TrialConfig(prompt="X", seed=0, preset="ci", source="oracle", max_refine_steps=4, render_cameras=("iso",))
+    """The X's oracle chooses the join pass at its first refinement step at `ci` (its budget holds the pass's
+    17 actions: a plan longer than the steps left is not tried); killed after the pass's second action, the
+    resumed trial makes the rest of the pass, and equals the uninterrupted trial."""
+    cfg = TrialConfig(prompt="X", seed=0, preset="ci", source="oracle", max_refine_steps=17, render_cameras=("iso",))
     assert run_trial(cfg, tmp_path / "whole")["status"] == "done"
     steps = TrialReader(tmp_path / "whole").steps()
     first = steps[9].action
-    assert first.get("join_pass", 0) > 4 and len(first["then"]) == first["join_pass"] - 1
+    assert first.get("join_pass") == 17 and len(first["then"]) == 16 and len(steps) == 9 + 17
     assert [len(s.action["then"]) for s in steps[10:13]] == [len(first["then"]) - k for k in (1, 2, 3)]
     made = []
 
@@ -528,3 +529,31 @@ def test_an_oracle_killed_inside_its_join_pass_resumes_inside_it(tmp_path):
     assert run_trial(config_of_trial(tmp_path / "cut"), tmp_path / "cut", resume=True)["status"] == "done"
     a, b = _digest(tmp_path / "whole"), _digest(tmp_path / "cut")
     assert sorted(a) == sorted(b) and [k for k in a if a[k] != b[k] and not k.endswith(".png")] == []
+
+
+def test_oracle_candidates_shorten_a_bar_that_runs_past_its_goal_at_both_ends():
+    """A line of balls is longer than its smooth goal: along the bar the fingertips close on the goal's run
+    (to the largest d the bounds allow), ranked with the squeezes across it, not below them."""
+    from pipeline.common.seeding import make_rng
+    from pipeline.runner.oracle import candidate_grasps
+    from pipeline.world.base import ACTION_BOUNDS
+
+    rng = np.random.default_rng(0)
+    clay = rng.uniform([-0.0315, -0.0075, 0.0], [0.0315, 0.0075, 0.010], size=(6000, 3))  # 63 mm bar
+    g = np.arange(-0.0275, 0.02751, 0.00125)
+    X, Y, Z = np.meshgrid(g, np.arange(-0.0068, 0.00681, 0.00125), np.arange(0.0, 0.01001, 0.00125), indexing="ij")
+    goal = np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1)  # 55 mm long, 13.6 mm wide
+    cands = candidate_grasps(clay, goal, 8, {"z_min": 0.01, "d_max": 0.08}, make_rng(0, "t"), cells=[[2, 2, 0]])
+    along = [c for c in cands if abs(np.cos(c.rz)) > 0.99]
+    assert along, [(round(c.rz, 2), round(c.d, 4)) for c in cands]
+    assert abs(along[0].d - ACTION_BOUNDS["d"][1]) < 1e-9 and abs(along[0].x) < 0.002
+    assert cands.index(along[0]) <= 1  # first or second at the one place: with the squeeze across the bar
+
+
+def test_the_oracle_tries_no_plan_longer_than_the_steps_left(tmp_path):
+    """With one refinement step the X's oracle makes a single action, not the first action of its join pass
+    or of a squeeze-and-press pair that the budget would cut short."""
+    cfg = TrialConfig(prompt="X", seed=0, preset="ci", source="oracle", max_refine_steps=1, render_cameras=("iso",))
+    assert run_trial(cfg, tmp_path / "t")["status"] == "done"
+    last = TrialReader(tmp_path / "t").steps()[-1].action
+    assert last["kind"] in ("grasp", "press") and "then" not in last and "join_pass" not in last
