@@ -95,11 +95,13 @@ def _untimed(obj):
 
 
 def _digest(trial: Path) -> dict:
-    """Everything a trial wrote that its seed decides: clouds, clusters, actions, plan, images (bytes)."""
+    """Everything a trial wrote that its seed decides: clouds, clusters, actions, plan, images (bytes); not the
+    writer's lock, which holds its pid."""
     out = {}
     for p in sorted(trial.rglob("*")):
         rel = p.relative_to(trial).as_posix()
-        if not p.is_file() or rel.startswith(("trial.json", "events.jsonl", "llm_cache")) or p.name == ".complete":
+        if not p.is_file() or p.name in (".complete", ".lock") or rel.startswith(("trial.json", "events.jsonl",
+                                                                                  "llm_cache")):
             continue
         if p.suffix == ".json":
             out[rel] = json.dumps(_untimed(read_json(p)), sort_keys=True)
