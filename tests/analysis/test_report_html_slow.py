@@ -69,8 +69,13 @@ def test_report_html_renders_in_chromium(report, tmp_path):
 def test_figure_pngs_are_readable(report):
     from PIL import Image
 
+    import csv
+
     pngs = sorted((report / "figures").glob("*.png"))
-    assert len(pngs) == 5
+    # the ratings bars and one trajectory-fit figure per fitted metric (fits.csv), and nothing else
+    with open(report / "fits.csv") as f:
+        metrics = {row["metric"] for row in csv.DictReader(f)}
+    assert {p.name for p in pngs} == {"ratings.png", *(f"fits_{m}.png" for m in metrics)} and len(metrics) >= 2
     for p in pngs:
         with Image.open(p) as im:
             assert im.format == "PNG"

@@ -23,15 +23,15 @@ def test_world_demo_refuses_unknown_preset(tmp_path, capsys):
     assert not (tmp_path / "t").exists()
 
 
-@pytest.mark.slow  # about 30 s at ci: 8 steps, each observed, perceived and rendered
+@pytest.mark.slow  # about 30 s at ci: 9 steps, each observed, perceived and rendered
 def test_world_demo_writes_a_complete_trial(tmp_path):
     out = tmp_path / "demo"
     assert main(["world", "demo", "--out", str(out), "--preset", "ci", "--seed", "1"]) == 0
     trial = TrialReader(out)
     assert trial.status == "done"
     steps = trial.steps()
-    assert len(steps) == 8
-    assert [s.action["kind"] for s in steps] == ["place"] * 6 + ["grasp"] * 2
+    assert len(steps) == 9
+    assert [s.action["kind"] for s in steps] == ["place"] * 6 + ["grasp"] * 2 + ["press"]
     for s in steps:
         assert {("top", 224), ("iso", 224), ("iso", 512)} <= set(s.images)
         pts, cols = s.cloud()
@@ -39,7 +39,7 @@ def test_world_demo_writes_a_complete_trial(tmp_path):
     assert "clusters" in steps[-1].clusters()
     assert trial.meta["config"]["world"]["name"] == "ci"
     kinds = [e["kind"] for e in trial.events()]
-    assert kinds.count("step") == 8 and "final" in kinds
+    assert kinds.count("step") == 9 and "final" in kinds
     assert np.isfinite(trial.final_cloud()[0]).all()
 
 
@@ -55,12 +55,13 @@ def test_world_demo_resumes_a_cut_short_trial_identically(tmp_path, monkeypatch)
     full, cut = tmp_path / "full", tmp_path / "cut"
     assert main(["world", "demo", "--out", str(full), "--preset", "ci", "--seed", "3"]) == 0
     shutil.copytree(full, cut)
-    shutil.rmtree(cut / "steps" / "0002")  # as if killed during the grasp step
+    for later in ("0002", "0003"):  # as if killed during the grasp step: it and the press after it not there
+        shutil.rmtree(cut / "steps" / later)
     shutil.rmtree(cut / "final")
     (cut / "steps" / "0001" / ".complete").unlink()  # and step 1 cut short: it is redone
     assert main(["world", "demo", "--out", str(cut), "--resume"]) == 0
     a, b = TrialReader(full), TrialReader(cut)
-    assert b.status == "done" and [s.index for s in b.steps()] == [0, 1, 2]
+    assert b.status == "done" and [s.index for s in b.steps()] == [0, 1, 2, 3]  # two balls, the grasp, the press
     for sa, sb in zip(a.steps(), b.steps()):
         np.testing.assert_array_equal(sa.cloud()[0], sb.cloud()[0])  # replayed bit for bit, camera noise too
     np.testing.assert_array_equal(a.final_cloud()[0], b.final_cloud()[0])
