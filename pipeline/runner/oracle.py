@@ -183,8 +183,8 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
     width (the clay is squeezed to it, and flows along the other axes, into the gaps between balls; a
     column's arms are pushed in to the column's width, not each arm to a chord of its edge: a centre
     must lie inside the goal across the closing axis by a quarter of the goal's run, or of its run across
-    where that is shorter), and halfway there at half the rank; where it is as wide, a gentle squeeze (FLATTEN) at the centre flattens the
-    ball's round flank against the goal's flat face. Candidates are ranked by the share of the clay's
+    where that is shorter), and halfway there at half the rank; where it is as wide, a gentle squeeze
+    (FLATTEN) at the centre flattens the ball's round flank against the goal's flat face. Candidates are ranked by the share of the clay's
     width that the goal lacks; at each centre the goal's thinnest direction comes first (a sculptor
     thins a bar across it, not along a diagonal), other directions at half weight and less, except a
     squeeze along a bar whose clay runs past the goal's at both ends (it shortens the whole bar: a line
@@ -218,8 +218,8 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
                 if grun[0] < crun[0] - sp_clay or grun[1] > crun[1] + sp_clay:
                     continue  # the goal's run reaches past the clay's: closing on it would not meet it there
                 across = run_interval(goal, c, rz + math.pi / 2, sp_goal)
-                if across is None or across[0] > -min(gw, across[1] - across[0]) / 4 \
-                        or across[1] < min(gw, across[1] - across[0]) / 4:
+                inside = None if across is None else min(gw, across[1] - across[0]) / 4
+                if across is None or across[0] > -inside or across[1] < inside:
                     continue  # the centre is at the goal's edge: its run there is a chord, not a thin part
                 # a squeeze along a bar whose clay runs past the goal at both ends shortens the whole bar:
                 # as much a thinning as one across it
@@ -489,9 +489,10 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
     follow_up = (lambda parts, g: follow_up_press(parts, tops, g, world.config)) if world.can_press else None
     steps = TrialReader(writer.root).steps()
     pending: list = planned_rest(steps[-1].action) if len(steps) > len(cells) else []  # resume: a plan's rest
-    passes = {"made": any(s.action.get("join_pass") for s in steps)}
+    pass_made = any(s.action.get("join_pass") for s in steps)
 
     def decide(it: int, obs) -> Decision:
+        nonlocal pass_made
         if pending:  # the rest of a plan chosen at an earlier step (searched then, on that state)
             action = pending.pop(0)
             details = {"planned": "the next action of an earlier step's plan"}
@@ -506,7 +507,7 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
                                                 plate=plate)
             if world.can_press:
                 candidates += candidate_presses(parts, goal, cfg.oracle_presses, world.config, rng, cells=cells)
-                if not passes["made"] and objective.pieces(parts) > objective.goal_pieces:
+                if not pass_made and objective.pieces(parts) > objective.goal_pieces:
                     candidates += join_passes(parts, goal, cells, world.config, limits)
             plan, best_d, current, tried, is_pass = _search(world, objective, candidates, follow_up,
                                                             max_actions=int(cfg.max_refine_steps) - it)
@@ -516,7 +517,7 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
         details = {"objective_before": current, "objective_expected": best_d, "actions_simulated": tried}
         if is_pass:
             details["join_pass"] = len(plan)
-            passes["made"] = True
+            pass_made = True
         if len(plan) > 1:
             pending.extend(plan[1:])
             details["then"] = [record_of(a) for a in plan[1:]]

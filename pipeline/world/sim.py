@@ -69,7 +69,7 @@ class SimWorld(ClayWorld):
         self.solver.set_state(snap["state"])
         self.solver.time = snap["time"]
         self.balls = list(snap["balls"])
-        del self.history[snap.get("history", len(self.history)):]
+        del self.history[snap["history"]:]
 
     @property
     def substeps_run(self) -> int:

@@ -67,9 +67,9 @@ def test_report_html_renders_in_chromium(report, tmp_path):
 
 @pytest.mark.slow
 def test_figure_pngs_are_readable(report):
-    from PIL import Image
-
     import csv
+
+    from PIL import Image
 
     pngs = sorted((report / "figures").glob("*.png"))
     # the ratings bars and one trajectory-fit figure per fitted metric (fits.csv), and nothing else

@@ -442,18 +442,19 @@ def test_the_join_pass_squeezes_each_ball_of_a_bar_across_it_then_presses_along_
         squeezes = [a for a in plan if isinstance(a, Grasp)]
         presses = [a for a in plan if isinstance(a, Press)]
         assert plan == squeezes + presses and len(squeezes) == 8 and len(presses) == 9
+        def cell_and_bar(a):  # the action's cell (i, j) and the unit diagonal of the X's bar through it
+            i, j = (int(round(v / CELL_SIZE)) + 2 for v in (a.x, a.y))
+            return (i, j), (np.array([1.0, 1.0]) if (i - 2) == (j - 2) else np.array([1.0, -1.0])) / np.sqrt(2)
+
         for g in squeezes:
-            i, j = (int(round(v / CELL_SIZE)) + 2 for v in (g.x, g.y))
+            (i, j), bar = cell_and_bar(g)
             assert (i, j) != (2, 2)
-            bar = np.array([1.0, 1.0]) if (i - 2) == (j - 2) else np.array([1.0, -1.0])
-            assert abs(np.dot([np.cos(g.rz), np.sin(g.rz)], bar / np.sqrt(2))) < 0.2  # closing across the bar
+            assert abs(np.dot([np.cos(g.rz), np.sin(g.rz)], bar)) < 0.2  # closing across the bar
             assert abs(g.d - PASS_SQUEEZE * CELL_SIZE) < 1e-9
             assert np.allclose((g.x, g.y), cell_center((i, j, 0))[:2])
         for p in presses:
             if (round(p.x, 4), round(p.y, 4)) != (0.0, 0.0):
-                i, j = (int(round(v / CELL_SIZE)) + 2 for v in (p.x, p.y))
-                bar = np.array([1.0, 1.0]) if (i - 2) == (j - 2) else np.array([1.0, -1.0])
-                assert abs(np.dot([np.cos(p.rz), np.sin(p.rz)], bar / np.sqrt(2))) < 0.2
+                assert abs(np.dot([np.cos(p.rz), np.sin(p.rz)], cell_and_bar(p)[1])) < 0.2
     deep, shallow = ([a.z for a in plan if isinstance(a, Press)] for plan in (plans[1], plans[0]))
     assert np.allclose(np.array(shallow) - np.array(deep), PASS_DEEPER[1] - PASS_DEEPER[0])
 
