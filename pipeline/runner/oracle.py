@@ -184,8 +184,8 @@ def candidate_grasps(particles: np.ndarray, goal: np.ndarray, n: int, limits: di
     column's arms are pushed in to the column's width, not each arm to a chord of its edge: a centre
     must lie inside the goal across the closing axis by a quarter of the goal's run, or of its run across
     where that is shorter), and halfway there at half the rank; where it is as wide, a gentle squeeze
-    (FLATTEN) at the centre flattens the ball's round flank against the goal's flat face. Candidates are ranked by the share of the clay's
-    width that the goal lacks; at each centre the goal's thinnest direction comes first (a sculptor
+    (FLATTEN) at the centre flattens the ball's round flank against the goal's flat face. Candidates are
+    ranked by the share of the clay's width that the goal lacks; at each centre the goal's thinnest direction comes first (a sculptor
     thins a bar across it, not along a diagonal), other directions at half weight and less, except a
     squeeze along a bar whose clay runs past the goal's at both ends (it shortens the whole bar: a line
     of balls is longer than its smooth goal), with a little noise to break ties.
