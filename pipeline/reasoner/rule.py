@@ -20,7 +20,9 @@ extraction, validation, caching and logging as a model's reply. The rules:
 - subgoal: the smooth goal of the prior's shape for the prior's cells (pipeline.prior.goal: the
   shape with the clay's volume), its visible surface aligned to the clay (pipeline.prior.align; the
   cameras see surfaces too); where the clay is in more pieces than the shape, lengthen clusters
-  toward the nearest other piece (pipeline.subgoal.join); otherwise greedily pick the modifications that most reduce the chamfer
+  toward the nearest other piece (pipeline.subgoal.join), but first lengthen along its bar every ball
+  of the shape's bars that the clay still shows as placed (pipeline.subgoal.join.bar_lengthenings: the
+  cameras cannot see seams narrower than 3-5 mm close, but they see which balls were never worked); otherwise greedily pick the modifications that most reduce the chamfer
   distance (pipeline.subgoal.search), never one the request lists as unavailable; done when none
   improves it by the margin (``subgoal_margin``, 2%; with ``subgoal_step_margin``, e.g. 0.0067, when
   the answer's modifications do not improve it by the margin together, each by the step margin).
@@ -140,13 +142,19 @@ class RuleReasoner(LLMBackend):
     def _subgoal(self, shape: str, payload: dict) -> dict:
         from pipeline.prior.align import align_template
         from pipeline.prior.goal import goal_for
-        from pipeline.subgoal.join import join_modifications
+        from pipeline.subgoal.join import bar_lengthenings, join_modifications
         from pipeline.subgoal.search import greedy_modifications
 
         clusters = self._clay(payload)
-        goal = goal_for(shape, self.prior(shape).body_cells(), prior=self.prior_name, seed=self.seed)
+        cells = self.prior(shape).body_cells()
+        goal = goal_for(shape, cells, prior=self.prior_name, seed=self.seed)
         template, cd = align_template(goal.surface, clusters.reshape(-1, 3))
         unavailable = payload.get("unavailable") or ()
+        fresh = bar_lengthenings(clusters, goal.cloud, cells, exclude=unavailable)
+        if fresh:
+            return {"done": False, "modifications": [m.to_dict() for m in fresh[:self.max_modifications]],
+                    "reason": f"rule: {len(fresh)} ball(s) of the shape's bars still as placed (as wide and as tall "
+                              f"as a ball): lengthen each along its bar before pressing, so the seams close"}
         joins = join_modifications(clusters, template, exclude=unavailable)
         if joins:
             return {"done": False, "modifications": [m.to_dict() for m in joins[:self.max_modifications]],

@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from pipeline.geometry.bars import BAR_ELONGATED, bar_axis
 from pipeline.common.io import read_json
 from pipeline.common.seeding import make_rng
 from pipeline.trial import TrialReader, TrialWriter, layout
@@ -50,8 +51,6 @@ HEIGHT_BIN = 0.0025  # m, x-y bins of the goal's height map
 PRESS_EXCESS_MIN = 0.001  # m: a press is tried where clay stands at least this far above the goal's top
 PROTECT = 0.003  # m: where the goal under the pad is taller than its median top by more, press to its highest
 # the join pass (join_passes), tried while the clay is in more pieces than the goal
-PASS_ELONGATED = 1.5  # a column is on a bar where the goal's x-y spread about it is this much longer than wide
-PASS_RADIUS = 0.012  # m: the goal's points within this x-y distance of a column's centre give its bar's axis
 PASS_SQUEEZE = 0.55  # the pass's squeeze: fingertip distance as a share of a cell, across the bar
 PASS_DEEPER = (0.0, 0.0015)  # m under the goal's top that the pass's presses go (one plan each)
 
@@ -324,18 +323,6 @@ def follow_up_press(particles: np.ndarray, goal_tops_map: dict, grasp: Grasp, cf
     return found[0] if found is not None else None
 
 
-def bar_axis(goal: np.ndarray, x: float, y: float) -> tuple[float, float]:
-    """The goal's local bar at (x, y): (angle of its x-y principal axis, rad; its spread's long/short ratio)
-    over the goal points within PASS_RADIUS; (0, 1) where fewer than three lie there."""
-    g = np.asarray(goal, np.float64)
-    near = g[np.hypot(g[:, 0] - x, g[:, 1] - y) < PASS_RADIUS, :2]
-    if len(near) < 3:
-        return 0.0, 1.0
-    q = near - near.mean(0)
-    w, v = np.linalg.eigh(q.T @ q)
-    return float(math.atan2(v[1, 1], v[0, 1])), float(w[1] / max(w[0], 1e-12))
-
-
 def join_passes(particles: np.ndarray, goal: np.ndarray, cells, cfg, limits: dict) -> list[list]:
     """Whole-shape plans that join balls placed on a bar's diagonal (an X's): squeeze every ball of a bar
     across the bar (PASS_SQUEEZE of a cell, the clay flows along it into the gaps to its neighbours), then
@@ -355,7 +342,7 @@ def join_passes(particles: np.ndarray, goal: np.ndarray, cells, cfg, limits: dic
     for i, j in columns:
         cx, cy = (float(v) for v in cell_center((i, j, 0))[:2])
         angle, ratio = bar_axis(goal, cx, cy)
-        if ratio >= PASS_ELONGATED:
+        if ratio >= BAR_ELONGATED:
             z = float(np.clip(width_height(pts, np.array([cx, cy, 0.5 * CELL_SIZE])), z_min + 1e-4, hi["z"]))
             d = float(np.clip(PASS_SQUEEZE * CELL_SIZE, lo["d"], hi["d"]))
             squeezes.append(Grasp(float(np.clip(cx, lo["x"], hi["x"])), float(np.clip(cy, lo["y"], hi["y"])), z,

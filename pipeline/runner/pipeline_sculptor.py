@@ -151,6 +151,18 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         return (f"not used: the clay is in {have} pieces, the shape in {want} (the model's fill closes the gaps "
                 f"between them); the geometric check alone")
 
+    def balls_unworked(view) -> str | None:
+        """Why the effect model is not used now, or None: while balls of the shape's bars are still as placed
+        (pipeline.subgoal.join.unworked_balls, on the reasoner's view), the squeezes that lengthen them raise the
+        clay, so the model would refuse the join pass the seams need."""
+        from pipeline.subgoal.join import unworked_balls
+
+        left = unworked_balls(view, smooth_goal().cloud, plan["cells"])
+        if not left:
+            return None
+        return (f"not used: {len(left)} ball(s) of the shape's bars still as placed (a squeeze that lengthens one "
+                f"raises the clay, which the model would refuse); the geometric check alone")
+
     # this iteration's: the shape target the model scores on, and why the model is not used (None: it is)
     judging: dict = {"target": None, "not_used": None}
 
@@ -287,7 +299,8 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         clay = np.asarray(per.clay)
         if cfg.effect_model:
             judging["target"] = shape_target()
-            judging["not_used"] = pieces_apart(np.asarray(per.clusters_llm), judging["target"])
+            view = np.asarray(per.clusters_llm)
+            judging["not_used"] = pieces_apart(view, judging["target"]) or balls_unworked(view)
         unavailable: list[dict] = []
         rejected: list[dict] = []
         if last:  # an action that left its cluster no closer to its sub-goal is not asked for again at once

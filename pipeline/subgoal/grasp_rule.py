@@ -26,11 +26,16 @@ import numpy as np
 from pipeline.geometry.modify import GROW, Modification
 from pipeline.world.base import ACTION_BOUNDS, Grasp, wrap_rz
 
+EXTENT_QUANTILES = (0.02, 0.98)  # a cluster's width: the span between these quantiles across the axis
 MIN_SQUEEZE = 0.7  # thin and shorten: fingertips close to no less than this share of the cluster's width
 
 
 def _extent(points: np.ndarray, axis: np.ndarray) -> float:
-    return float(np.ptp(np.asarray(points, np.float64)[:, :2] @ axis))
+    """The points' (P, 3) horizontal extent along ``axis``: the span of their EXTENT_QUANTILES (the full
+    span follows the capture's outliers: a settled ball 14.4 mm wide spans 15.1-16.5 mm in its perceived
+    256-point cluster at `default`, and 14.1-15.1 mm between these quantiles)."""
+    lo, hi = np.quantile(np.asarray(points, np.float64)[:, :2] @ axis, EXTENT_QUANTILES)
+    return float(hi - lo)
 
 
 def _narrow_axis(points: np.ndarray) -> np.ndarray:

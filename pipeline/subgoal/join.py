@@ -10,18 +10,41 @@ a squeeze across that direction (the clay flows along it, into the gap, and up; 
 presses it down and wider). Nearest gaps come first. A cluster already taller than it is wide across
 the direction is left to the distance search (its next squeeze would only raise it: it needs a
 press first).
+
+The cameras stop telling the pieces apart before they join: at `default` the simulator couples clay
+closer than 3.2 mm, and the perceived surface closes slits of 3-5 mm, so the count above says one piece
+while seams are still open (the X's pipeline trial ended in 4 pieces that way). What the cameras do see
+is which balls were never worked: a ball just placed is as wide across its bar as a ball (15-17 mm in
+the 50-point view) and as tall (15 mm), a squeezed one is narrower (10-13 mm) and taller, a pressed one
+lower (9-12 mm). So ``bar_lengthenings`` also lengthens, along the goal's bar (pipeline.geometry.bars),
+every ball of a bar that is still that wide (FRESH_WIDTH) and that tall (FRESH_TOP), once, before the
+distance search presses anything (squeezing again the balls that read wider than the bar after one
+squeeze took 17 of the 24 steps at `default` and left no steps to press), and not after the first ball
+of a bar is pressed (a press spreads its neighbours too: at `ci` squeezed end balls read 14 mm wide
+again after their neighbours' presses and were squeezed a second time, in vain, four times):
+the oracle's join pass (pipeline.runner.oracle.join_passes: squeeze every ball of a bar across it, then
+press the columns) as sub-goals the sculptor sees it needs. Only balls alone in their column whose
+neighbours in the plan are all diagonal: neighbours side by side touch when placed, diagonal ones rest
+6 mm apart (of the paper's eight shapes, the X's balls; in the flower, where balls touching side by side
+also have diagonal neighbours, every such squeeze swept the other petals and was refused).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from pipeline.geometry.bars import BAR_ELONGATED, bar_axis
 from pipeline.geometry.modify import Modification
-from pipeline.world.base import CELL_SIZE
+from pipeline.world.base import CELL_SIZE, cell_center
 
 from .search import PieceCounter, _key, support_height, top_height
 
 JOIN_WEIGHT = 1.0
+FRESH_WIDTH = 0.92  # a ball is not yet worked while it is wider across its bar than this share of a cell
+FRESH_TOP = 0.8  # ... and its top stands higher than this share of a cell (a pressed one is lower)
+SLAB = 0.3  # its width: over the points within this share of a cell along the bar from the ball's centre
+SLAB_ACROSS = 0.75  # ... and this share across (the clay of the other bar stays out)
+DISC = 0.4  # its top: the 90th percentile height of the points within this share of a cell of its centre
 
 
 def join_modifications(clusters: np.ndarray, template: np.ndarray, *, exclude=(),
@@ -64,3 +87,62 @@ def join_modifications(clusters: np.ndarray, template: np.ndarray, *, exclude=()
         if _key(mod) not in skip:
             found.append((float(dist[i]), mod))
     return [m for _, m in sorted(found, key=lambda t: t[0])]
+
+
+def slab_width(points: np.ndarray, centre: np.ndarray, u: np.ndarray) -> float | None:
+    """The extent (m) across the horizontal unit direction ``u`` of the points (N, 3) in the slab about
+    ``centre`` (2,) along it (SLAB, SLAB_ACROSS of a cell); None where fewer than three lie there."""
+    q = np.asarray(points, np.float64)[:, :2] - centre
+    along, across = q @ u, q @ np.array([-u[1], u[0]])
+    slab = (np.abs(along) < SLAB * CELL_SIZE) & (np.abs(across) < SLAB_ACROSS * CELL_SIZE)
+    return float(np.ptp(across[slab])) if slab.sum() >= 3 else None
+
+
+def unworked_balls(clusters: np.ndarray, goal: np.ndarray, cells) -> list[tuple[tuple[int, int], float]]:
+    """The planned balls (``cells``, [i, j, k]) on the goal's (N, 3) m bars that the perceived clusters
+    (K, P, 3) m show still as placed (module docstring): [((i, j), bar angle rad)], in column order; []
+    once any of them is pressed (lower than FRESH_TOP)."""
+    pts = np.asarray(clusters, np.float64).reshape(-1, 3)
+    planned = {(int(c[0]), int(c[1]), int(c[2])) for c in cells}
+    columns = {(i, j) for i, j, _ in planned}
+    seen = []  # (ball, bar angle, width across it, top) of every ball of a bar the clay is seen at
+    for i, j in sorted(columns):
+        if any((i, j, k) in planned for k in range(1, 5)) or (i, j, 0) not in planned:
+            continue  # a stack: its layers are the distance search's
+        if any((i + di, j + dj, 0) in planned for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1))):
+            continue  # it touches a neighbour side by side: not a ball alone on a diagonal
+        if not any((i + di, j + dj, 0) in planned for di in (-1, 1) for dj in (-1, 1)):
+            continue
+        centre = np.asarray(cell_center((i, j, 0)), np.float64)[:2]
+        angle, ratio = bar_axis(goal, float(centre[0]), float(centre[1]))
+        if ratio < BAR_ELONGATED:
+            continue  # where bars cross (the X's centre) there is no one direction to lengthen
+        u = np.array([np.cos(angle), np.sin(angle)])
+        q = pts[:, :2] - centre
+        width = slab_width(pts, centre, u)
+        disc = np.hypot(q[:, 0], q[:, 1]) < DISC * CELL_SIZE
+        if width is None or disc.sum() < 3:
+            continue  # no clay seen there
+        seen.append(((i, j), angle, width, float(np.percentile(pts[disc, 2], 90))))
+    if any(top <= FRESH_TOP * CELL_SIZE for *_, top in seen):
+        return []  # pressing has begun: the pass is over
+    return [(ball, angle) for ball, angle, width, _ in seen if width > FRESH_WIDTH * CELL_SIZE]
+
+
+def bar_lengthenings(clusters: np.ndarray, goal: np.ndarray, cells, *, exclude=(),
+                     weight: float = JOIN_WEIGHT) -> list[Modification]:
+    """Lengthenings along the goal's bar of the cluster nearest each ball that ``unworked_balls`` finds
+    (module docstring), in column order, one per cluster; none of ``exclude`` is proposed."""
+    cl = np.asarray(clusters, np.float64)
+    centroids = cl[:, :, :2].mean(1)
+    skip = {_key(m if isinstance(m, Modification) else Modification.from_dict(m)) for m in exclude}
+    out, used = [], set()
+    for (i, j), angle in unworked_balls(cl, goal, cells):
+        centre = np.asarray(cell_center((i, j, 0)), np.float64)[:2]
+        c = int(np.argmin(np.hypot(*(centroids - centre).T)))
+        mod = Modification(cluster=c, function="lengthen", direction=(float(np.cos(angle)), float(np.sin(angle)), 0.0),
+                           weight=float(weight))
+        if c not in used and _key(mod) not in skip:
+            out.append(mod)
+            used.add(c)
+    return out

@@ -93,6 +93,24 @@ def test_rule_subgoal_flattens_placed_balls_toward_the_smooth_goal(rule):
     assert res.ok and not res.done and res.modifications[0].function == "flatten"
 
 
+def test_rule_subgoal_lengthens_the_placed_xs_balls_along_their_bars_before_anything_else(rule):
+    """The X's balls rest 6 mm apart on its diagonals: the reasoner's first sub-goals lengthen them along
+    the diagonals (pipeline.subgoal.join.bar_lengthenings), whatever the perceived pieces. The clay as the
+    cameras see it: the balls' surfaces."""
+    from pipeline.perception.synthetic import surface_particles
+
+    rng = np.random.default_rng(0)
+    pts = balls_particles(shape_prior("X").cells(), 800, rng)
+    pts = pts[surface_particles(pts)]
+    centres, labels = kmeans(pts, 10, rng)
+    clusters = np.stack([resample_to(pts[labels == o], 256, rng) for o in cluster_order(centres)]).astype(np.float64)
+    res = generate_subgoal("X", clusters, rule)
+    assert res.ok and not res.done and len(res.modifications) == 3
+    assert "still as placed" in res.reply["answer_reason"]
+    for m in res.modifications:
+        assert m.function == "lengthen" and abs(abs(m.direction[0]) - abs(m.direction[1])) < 0.12  # within 5 degrees
+
+
 def test_rule_subgoal_does_not_propose_what_is_unavailable(rule):
     clusters = clusters_of(shape_prior("line").cells())
     first = generate_subgoal("line", clusters, rule).modifications[0]

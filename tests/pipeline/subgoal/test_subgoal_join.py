@@ -99,3 +99,79 @@ def test_greedy_search_counts_pieces_when_asked():
     without = greedy_modifications(clusters, template, max_modifications=1, topology_weight=0.0)
     assert with_pieces.distances[0] > without.distances[0]  # two pieces where the shape has one
     assert with_pieces.distances[0] == pytest.approx(without.distances[0] * 1.1)
+
+
+def _x_plan():
+    from pipeline.prior import shape_prior
+    from pipeline.prior.goal import goal_for
+
+    cells = shape_prior("X", seed=0).body_cells()
+    return cells, np.asarray(goal_for("X", cells).cloud, np.float64)
+
+
+def _placed(rng, cells) -> np.ndarray:
+    from pipeline.world.base import cell_center
+
+    return np.stack([_ball(rng, cell_center(tuple(c))[:2]) for c in cells])
+
+
+def test_the_placed_xs_balls_are_lengthened_along_their_bars_all_but_the_crossing():
+    from pipeline.subgoal.join import bar_lengthenings, unworked_balls
+
+    rng = np.random.default_rng(4)
+    cells, goal = _x_plan()
+    clusters = _placed(rng, cells)
+    balls = unworked_balls(clusters, goal, cells)
+    assert {b for b, _ in balls} == {(c[0], c[1]) for c in cells} - {(2, 2)}  # where the bars cross: no one axis
+    mods = bar_lengthenings(clusters, goal, cells)
+    assert len(mods) == 8 and {m.function for m in mods} == {"lengthen"} and all(m.weight == 1.0 for m in mods)
+    for m in mods:
+        i, j = cells[m.cluster][:2]
+        bar = np.array([1.0, 1.0]) if i == j else np.array([1.0, -1.0])  # the diagonal the ball lies on
+        assert abs(np.dot(m.direction[:2], bar / np.linalg.norm(bar))) == pytest.approx(1.0, abs=0.02)
+    assert bar_lengthenings(clusters, goal, cells, exclude=mods[:3]) == mods[3:]
+
+
+def test_a_squeezed_ball_is_worked_a_press_ends_the_pass_and_a_line_flower_or_stack_has_none():
+    from pipeline.prior import shape_prior
+    from pipeline.prior.goal import goal_for
+    from pipeline.subgoal.join import bar_lengthenings, unworked_balls
+    from pipeline.world.base import cell_center
+
+    rng = np.random.default_rng(5)
+    cells, goal = _x_plan()
+    clusters = _placed(rng, cells)
+    first = [list(c) for c in cells].index([0, 0, 0])
+    centre = np.array([*cell_center((0, 0, 0))[:2], 0.0])
+    across = np.array([1.0, -1.0, 0.0]) / np.sqrt(2)
+    q = clusters[first] - centre
+    squeezed = centre + q - 0.4 * np.outer(q @ across, across)  # 60% as wide across its bar
+    squeezed[:, 2] *= 1.2  # and taller
+    pressed = clusters[first].copy()
+    pressed[:, 2] *= 0.6  # lower
+    arr = clusters.copy()
+    arr[first] = squeezed  # worked: the other seven are still to lengthen
+    assert {b for b, _ in unworked_balls(arr, goal, cells)} == {(c[0], c[1]) for c in cells} - {(2, 2), (0, 0)}
+    assert first not in {m.cluster for m in bar_lengthenings(arr, goal, cells)}
+    arr[first] = pressed  # pressing has begun: the pass is over
+    assert unworked_balls(arr, goal, cells) == [] and bar_lengthenings(arr, goal, cells) == []
+    for shape in ("line", "flower"):  # side-by-side neighbours touch when placed (the flower's have diagonal ones too)
+        plan = shape_prior(shape, seed=0).body_cells()
+        assert bar_lengthenings(_placed(rng, plan), np.asarray(goal_for(shape, plan).cloud), plan) == []
+    stack = [[2, 2, 0], [2, 2, 1], [3, 3, 0]]
+    clay = _placed(rng, stack)
+    assert unworked_balls(clay, np.concatenate([clay[0], clay[2]]), stack) == []
+
+
+def test_grasp_rule_widths_ignore_the_captures_outliers():
+    from pipeline.geometry.modify import apply_modification
+    from pipeline.subgoal.grasp_rule import grasp_for
+
+    rng = np.random.default_rng(6)
+    ball = _ball(rng, (0.0, 0.0))
+    stray = ball.copy()
+    stray[:2, 1] = [0.0125, -0.0125]  # two depth-noise points 5 mm outside the ball across the squeeze
+    m = Modification(cluster=0, function="lengthen", direction=(1.0, 0.0, 0.0), weight=1.0)
+    d = [grasp_for(m, s, apply_modification(s[None], m)[0], z_min=0.0101).d for s in (ball, stray)]
+    assert d[1] == pytest.approx(d[0], abs=2e-4)
+    assert d[0] == pytest.approx(0.5 * 0.015, abs=8e-4)  # half the ball's width: weight 1 doubles its length
