@@ -389,10 +389,11 @@ def test_a_modification_whose_action_did_not_help_is_not_asked_for_again_at_once
 
 def test_grasp_rule_narrows_clay_in_steps():
     from pipeline.geometry.modify import Modification, apply_modification
-    from pipeline.subgoal.grasp_rule import MIN_SQUEEZE, grasp_for
+    from pipeline.subgoal.grasp_rule import EXTENT_QUANTILES, MIN_SQUEEZE, grasp_for
 
     state = _ball_cluster(np.random.default_rng(1))
-    width = float(np.ptp(state[:, 0]))
+    lo, hi = np.quantile(state[:, 0], EXTENT_QUANTILES)  # the rule's width: outliers left out
+    width = float(hi - lo)
     for fn, direction in (("shorten", (1.0, 0.0, 0.0)), ("thin", (0.0, 1.0, 0.0))):
         m = Modification(0, fn, direction, 1.0)  # asks for half the width along x at once
         g = grasp_for(m, state, apply_modification(state[None], m)[0], z_min=0.0101)
