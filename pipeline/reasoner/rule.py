@@ -19,11 +19,12 @@ extraction, validation, caching and logging as a model's reply. The rules:
   last remove both changed nothing.
 - subgoal: the smooth goal of the prior's shape for the prior's cells (pipeline.prior.goal: the
   shape with the clay's volume), its visible surface aligned to the clay (pipeline.prior.align; the
-  cameras see surfaces too); where the clay is in more pieces than the shape, lengthen clusters
-  toward the nearest other piece (pipeline.subgoal.join), but first lengthen along its bar every ball
-  of the shape's bars that the clay still shows as placed (pipeline.subgoal.join.bar_lengthenings: the
-  cameras cannot see seams narrower than 3-5 mm close, but they see which balls were never worked); otherwise greedily pick the modifications that most reduce the chamfer
-  distance (pipeline.subgoal.search), never one the request lists as unavailable; done when none
+  cameras see surfaces too). First the join pass: lengthen along its bar every ball set on a diagonal
+  that the clay still shows as placed (pipeline.subgoal.join.bar_lengthenings: the cameras cannot see
+  seams of 3-5 mm close, but they see which balls were never worked); then, where the clay is in more
+  pieces than the shape, lengthen clusters toward the nearest other piece (pipeline.subgoal.join);
+  otherwise greedily pick the modifications that most reduce the chamfer distance
+  (pipeline.subgoal.search), never one the request lists as unavailable; done when none
   improves it by the margin (``subgoal_margin``, 2%; with ``subgoal_step_margin``, e.g. 0.0067, when
   the answer's modifications do not improve it by the margin together, each by the step margin).
 - rating: chamfer distance between the clay and the aligned template -> 1..5

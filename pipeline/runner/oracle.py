@@ -29,9 +29,9 @@ import math
 
 import numpy as np
 
-from pipeline.geometry.bars import BAR_ELONGATED, bar_axis
 from pipeline.common.io import read_json
 from pipeline.common.seeding import make_rng
+from pipeline.geometry.bars import BAR_ELONGATED, bar_axis
 from pipeline.trial import TrialReader, TrialWriter, layout
 from pipeline.world.base import ACTION_BOUNDS, CELL_SIZE, PRESS_BOUNDS, Grasp, Press, wrap_rz
 

@@ -1,4 +1,4 @@
-"""Sub-goals that join the clay's pieces (the rule-based reasoner's first answer to the sub-goal role).
+"""Sub-goals that join the clay's pieces (the rule-based reasoner's first answers to the sub-goal role).
 
 Balls the plan puts on a diagonal (the X) rest 2.1 cm apart centre to centre and 1.5 cm wide: the
 placement leaves them separate, and the whole-shape distance barely changes when two of them join.
@@ -13,20 +13,20 @@ press first).
 
 The cameras stop telling the pieces apart before they join: at `default` the simulator couples clay
 closer than 3.2 mm, and the perceived surface closes slits of 3-5 mm, so the count above says one piece
-while seams are still open (the X's pipeline trial ended in 4 pieces that way). What the cameras do see
-is which balls were never worked: a ball just placed is as wide across its bar as a ball (15-17 mm in
-the 50-point view) and as tall (15 mm), a squeezed one is narrower (10-13 mm) and taller, a pressed one
-lower (9-12 mm). So ``bar_lengthenings`` also lengthens, along the goal's bar (pipeline.geometry.bars),
-every ball of a bar that is still that wide (FRESH_WIDTH) and that tall (FRESH_TOP), once, before the
-distance search presses anything (squeezing again the balls that read wider than the bar after one
-squeeze took 17 of the 24 steps at `default` and left no steps to press), and not after the first ball
-of a bar is pressed (a press spreads its neighbours too: at `ci` squeezed end balls read 14 mm wide
-again after their neighbours' presses and were squeezed a second time, in vain, four times):
-the oracle's join pass (pipeline.runner.oracle.join_passes: squeeze every ball of a bar across it, then
-press the columns) as sub-goals the sculptor sees it needs. Only balls alone in their column whose
-neighbours in the plan are all diagonal: neighbours side by side touch when placed, diagonal ones rest
-6 mm apart (of the paper's eight shapes, the X's balls; in the flower, where balls touching side by side
-also have diagonal neighbours, every such squeeze swept the other petals and was refused).
+while seams are still open (without the pass below, the X's pipeline trial ended in 4 pieces so). What
+the cameras do see is which balls were never worked: a ball just placed is as wide across its bar as a
+ball (15-17 mm in the 50-point view) and as tall (15 mm), a squeezed one is narrower (10-13 mm) and
+taller, a pressed one lower (9-12 mm). So the reasoner's first answer is the join pass
+(``bar_lengthenings``, after the oracle's ``pipeline.runner.oracle.join_passes``: squeeze every ball of
+a bar across it, then press): every ball on one of the goal's bars (pipeline.geometry.bars) that is
+still that wide (FRESH_WIDTH) and that tall (FRESH_TOP) is lengthened along the bar, once, until the
+first of them is pressed. Once: the balls that read wider than the bar after one squeeze, squeezed
+again, took 17 of the 24 steps at `default` and left none to press. Until a press: a press spreads its
+neighbours too (at `ci` squeezed end balls read 14 mm wide again after their neighbours' presses and
+were squeezed again, in vain, four times). Only balls alone in their column whose neighbours in the plan
+are all diagonal: neighbours side by side touch when placed, diagonal ones rest 6 mm apart (of the
+paper's eight shapes, the X's balls; in the flower, whose balls touching side by side have diagonal
+neighbours too, every such squeeze swept the other petals and was refused).
 """
 
 from __future__ import annotations
