@@ -298,13 +298,13 @@ def press_to_goal(particles: np.ndarray, tops: dict, x: float, y: float, rz: flo
     return Press(x, y, z, probe.rz), float(excess.sum()) * len(goal_z) / len(bins)
 
 
-def candidate_presses(particles: np.ndarray, goal: np.ndarray, n: int, cfg, rng: np.random.Generator,
-                      cells=None) -> list[Press]:
-    """Up to ``n`` presses that bring clay standing above the goal down to the goal's top, most promising
-    first, the centres in turns: ``press_to_goal`` at each centre (``candidate_centres``) and PRESS_TURNS pad rotations (the
-    pads' footprint is pipeline.world.gripper.under_pad's of the world config ``cfg``)."""
+def candidate_presses(particles: np.ndarray, goal: np.ndarray, tops: dict, n: int, cfg,
+                      rng: np.random.Generator, cells=None) -> list[Press]:
+    """Up to ``n`` presses that bring clay standing above the goal down to the goal's top (``tops``, its
+    height map: goal_tops), most promising first, the centres in turns: ``press_to_goal`` at each centre
+    (``candidate_centres``) and PRESS_TURNS pad rotations (the pads' footprint is
+    pipeline.world.gripper.under_pad's of the world config ``cfg``)."""
     pts = np.asarray(particles, np.float64)
-    tops = goal_tops(goal)
     scored: list[tuple[float, Press]] = []
     for c in candidate_centres(pts, goal, cells):
         for k in range(PRESS_TURNS):
@@ -323,19 +323,19 @@ def follow_up_press(particles: np.ndarray, goal_tops_map: dict, grasp: Grasp, cf
     return found[0] if found is not None else None
 
 
-def join_passes(particles: np.ndarray, goal: np.ndarray, cells, cfg, limits: dict) -> list[list]:
+def join_passes(particles: np.ndarray, goal: np.ndarray, tops: dict, cells, cfg, limits: dict) -> list[list]:
     """Whole-shape plans that join balls placed on a bar's diagonal (an X's): squeeze every ball of a bar
     across the bar (PASS_SQUEEZE of a cell, the clay flows along it into the gaps to its neighbours), then
     press every column of the plan down to the goal's top (and PASS_DEEPER under it) with the pads along the
     goal's bar there, so the clay spreads along the bar and the seams close; one plan per depth. A greedy
     search of single actions does not find this: each squeeze alone raises the clay (farther from the
-    goal) and each press alone leaves the seams a few millimetres open. [] without bars or presses."""
+    goal) and each press alone leaves the seams a few millimetres open. ``tops``: the goal's height map
+    (goal_tops). [] without bars or presses."""
     from pipeline.world.base import cell_center
 
     lo = {k: b[0] for k, b in ACTION_BOUNDS.items()}
     hi = {k: b[1] for k, b in ACTION_BOUNDS.items()}
     z_min = max(limits.get("z_min") or lo["z"], lo["z"])
-    tops = goal_tops(goal)
     pts = np.asarray(particles, np.float64)
     columns = sorted({(int(c[0]), int(c[1])) for c in cells})
     squeezes, presses = [], {dz: [] for dz in PASS_DEEPER}
@@ -493,9 +493,10 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
             candidates: list = candidate_grasps(parts, goal, cfg.oracle_candidates, limits, rng, cells=cells,
                                                 plate=plate)
             if world.can_press:
-                candidates += candidate_presses(parts, goal, cfg.oracle_presses, world.config, rng, cells=cells)
+                candidates += candidate_presses(parts, goal, tops, cfg.oracle_presses, world.config, rng,
+                                                cells=cells)
                 if not pass_made and objective.pieces(parts) > objective.goal_pieces:
-                    candidates += join_passes(parts, goal, cells, world.config, limits)
+                    candidates += join_passes(parts, goal, tops, cells, world.config, limits)
             plan, best_d, current, tried, is_pass = _search(world, objective, candidates, follow_up,
                                                             max_actions=int(cfg.max_refine_steps) - it)
         if not plan or (current - best_d) < cfg.oracle_min_gain * current:

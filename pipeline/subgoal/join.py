@@ -117,10 +117,8 @@ def unworked_balls(clusters: np.ndarray, goal: np.ndarray, cells) -> list[tuple[
         angle, ratio = bar_axis(goal, float(centre[0]), float(centre[1]))
         if ratio < BAR_ELONGATED:
             continue  # where bars cross (the X's centre) there is no one direction to lengthen
-        u = np.array([np.cos(angle), np.sin(angle)])
-        q = pts[:, :2] - centre
-        width = slab_width(pts, centre, u)
-        disc = np.hypot(q[:, 0], q[:, 1]) < DISC * CELL_SIZE
+        width = slab_width(pts, centre, np.array([np.cos(angle), np.sin(angle)]))
+        disc = np.hypot(*(pts[:, :2] - centre).T) < DISC * CELL_SIZE
         if width is None or disc.sum() < 3:
             continue  # no clay seen there
         seen.append(((i, j), angle, width, float(np.percentile(pts[disc, 2], 90))))

@@ -431,12 +431,12 @@ def test_the_join_pass_squeezes_each_ball_of_a_bar_across_it_then_presses_along_
     """An X's join pass: a squeeze at each of its eight arm balls with the closing axis across that ball's
     diagonal (none at the crossing, where the goal is no bar), then a press at every column with the pads
     along the bar (closing axis across it), one plan per depth, the deeper one PASS_DEEPER lower."""
-    from pipeline.runner.oracle import PASS_DEEPER, PASS_SQUEEZE, join_passes
+    from pipeline.runner.oracle import PASS_DEEPER, PASS_SQUEEZE, goal_tops, join_passes
     from pipeline.world.base import CELL_SIZE, Grasp, Press, cell_center
     from pipeline.world.limits import world_limits
 
     world, cells, goal = _x_world_and_goal()
-    plans = join_passes(world.particles(), goal, cells, world.config, world_limits(world))
+    plans = join_passes(world.particles(), goal, goal_tops(goal), cells, world.config, world_limits(world))
     assert len(plans) == len(PASS_DEEPER)
     for plan in plans:
         squeezes = [a for a in plan if isinstance(a, Grasp)]
@@ -464,7 +464,7 @@ def test_the_join_pass_joins_an_x_and_brings_it_closer_to_its_goal():
     coupling link) and closer to the smooth goal than placed."""
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.pieces import count_pieces
-    from pipeline.runner.oracle import join_passes
+    from pipeline.runner.oracle import goal_tops, join_passes
     from pipeline.world.actions import execute, record_of
     from pipeline.world.coupling import coupling_link
     from pipeline.world.limits import world_limits
@@ -473,7 +473,7 @@ def test_the_join_pass_joins_an_x_and_brings_it_closer_to_its_goal():
     link = coupling_link(world.config)
     placed = np.asarray(world.particles(), np.float64)
     assert count_pieces(placed, link, 40) == 9
-    for action in join_passes(placed, goal, cells, world.config, world_limits(world))[0]:
+    for action in join_passes(placed, goal, goal_tops(goal), cells, world.config, world_limits(world))[0]:
         execute(world, record_of(action))
     after = np.asarray(world.particles(), np.float64)
     assert count_pieces(after, link, 40) < 9
