@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The committed Table 1 (reports/table1/): collect the mixed dataset at the ci preset (large grasps,
-# small grasps, presses), then train and evaluate every row (four representations: the paper's Cluster,
+# small grasps, presses; each grasp's d a fraction of the selected cluster's own extent), then train and
+# evaluate every row (the DMs with the dm-profile head: the paper's DM plus extent profiles and d
+# relative to the swept clay, pipeline/action_model/geometry.py) (four representations: the paper's Cluster,
 # Full, Flow, and Context; a grasp model and a press model each), one process per training seed (the
 # 2-core VM runs two at once), one last call that reuses every recorded result and writes the report,
 # the same rows on sub-goals a hidden grasp makes, the change distributions and the identifiability
@@ -17,15 +19,17 @@ source .venv/bin/activate
 export CLAYSCULPT_TAICHI_THREADS=1 OMP_NUM_THREADS=1
 
 PRESET=${PRESET:-ci}
-DATA=${DATA:-runs/grasps-mix-$PRESET}
-WORK=${WORK:-runs/table1-mix}
+DATA=${DATA:-runs/grasps-mixc-$PRESET}
+WORK=${WORK:-runs/table1-mixc}
+MODEL=${MODEL:-dm-profile}
 OUT=${OUT:-reports/table1}
 SEEDS=${SEEDS:-"0 1"}
-# the step mix: 35% small grasps (d at 85-100% of the local width), 30% presses, the rest large grasps
-MIX=(--set small_grasp_share=0.35 --set press_share=0.3)
+# the step mix: 35% small grasps (d at 85-100% of the cluster's extent), 30% presses, the rest large
+# grasps (35-85%)
+MIX=(--set small_grasp_share=0.35 --set press_share=0.3 --set width_of=cluster)
 # Shorter than the config defaults (30 pre-training and 150 action epochs) so two seeds fit in about
 # an hour on 2 cores; the report's config.json records what was used.
-TRAIN=(--set pretrain.epochs=20 --set actions.epochs=60 --set goals.preset=$PRESET
+TRAIN=(--set model=$MODEL --set pretrain.epochs=20 --set actions.epochs=60 --set goals.preset=$PRESET
        --set 'primitives=["grasp","press"]')
 read -ra EXTRA_ARGS <<< "${EXTRA:-}"  # further --set overrides, split on whitespace
 TRAIN+=("${EXTRA_ARGS[@]}")
@@ -33,7 +37,7 @@ mkdir -p runs/logs
 
 for part in 0 1; do
   sculpt train collect --preset "$PRESET" --n 1000 --seed 0 --out "$DATA" --part "$part/2" --quiet "${MIX[@]}" \
-    > "runs/logs/collect-mix-$part.log" 2>&1 &
+    > "runs/logs/collect-mixc-$part.log" 2>&1 &
 done
 wait
 

@@ -91,14 +91,15 @@ def _sample_subgoal(clusters: np.ndarray, rng: np.random.Generator, weight: tupl
 SUBGOAL_KINDS = ("modification", "grasp")
 
 
-def _grasp_subgoal(world, per, rng: np.random.Generator):
-    """Execute a grasp drawn as the collection draws them (grasp_data.execute_sampled_grasp), perceive the result,
-    and return (sub-goal stack (K, P, 3) indexed like ``per``'s clusters, selected cluster, the grasp's
-    record); the world is left after the grasp (the caller restores its snapshot)."""
+def _grasp_subgoal(world, per, rng: np.random.Generator, collect=None):
+    """Execute a grasp drawn as the collection draws its large grasps (grasp_data.execute_sampled_grasp with
+    ``collect``, the dataset's CollectConfig; None: the defaults), perceive the result, and return
+    (sub-goal stack (K, P, 3) indexed like ``per``'s clusters, selected cluster, the grasp's record); the
+    world is left after the grasp (the caller restores its snapshot)."""
     from .grasp_data import CollectConfig, execute_sampled_grasp
 
     clusters = np.asarray(per.clusters, np.float32)
-    cfg = CollectConfig()
+    cfg = collect if collect is not None else CollectConfig()
     grasp, sel, _ = execute_sampled_grasp(world, clusters, np.asarray(per.clay), cfg, rng, world_limits(world))
     if grasp is None:
         raise RuntimeError(f"no executable hidden grasp in {cfg.max_tries} draws")
@@ -111,8 +112,11 @@ def _grasp_subgoal(world, per, rng: np.random.Generator):
     return res[order], int(sel), {"function": "grasp", "grasp": grasp.to_dict()}
 
 
-def make_goal_cases(cfg: GoalConfig, world_factory: Callable = make_world) -> tuple[list[GoalCase], object]:
-    """Build the cases (each with a world snapshot) and return them with the one world they restore into."""
+def make_goal_cases(cfg: GoalConfig, world_factory: Callable = make_world,
+                    collect=None) -> tuple[list[GoalCase], object]:
+    """Build the cases (each with a world snapshot) and return them with the one world they restore into.
+    ``collect``: the dataset's CollectConfig, which the hidden grasps of ``subgoal="grasp"`` are drawn by
+    (the width their d is a fraction of, the fractions); None: the collection defaults."""
     from pipeline.common.errors import InputError
 
     if cfg.subgoal not in SUBGOAL_KINDS:
@@ -130,7 +134,7 @@ def make_goal_cases(cfg: GoalConfig, world_factory: Callable = make_world) -> tu
         clusters = np.asarray(per.clusters, np.float32)
         snap = world.snapshot()
         if cfg.subgoal == "grasp":
-            subgoal, selected, record = _grasp_subgoal(world, per, rng)
+            subgoal, selected, record = _grasp_subgoal(world, per, rng, collect)
             world.restore(snap)
         else:
             subgoal, mod = _sample_subgoal(clusters, rng, cfg.weight)
@@ -191,20 +195,57 @@ def run_policy_on_case(policy, representation: str, n_points: int, case: GoalCas
                        seed: int, press_policy=None) -> dict:
     """Restore the case's world, predict and execute one action, and measure the result: a grasp, or a
     press from ``press_policy`` where the sub-goal is a flatten and the world can press."""
+
+    def choose(world):
+        pairs = StackPairs(case.clusters[None], case.subgoal[None], [case.selected])
+        state, goal = make_inputs(representation, pairs, n_points)
+        pressing = press_policy is not None and uses_press(case) and getattr(world, "can_press", False)
+        pred = from_frame((press_policy if pressing else policy).predict(state, goal),
+                          frame_anchors(representation, pairs))[0]
+        if pressing:
+            return press_from_normalized(pred)
+        return clamp_grasp(Grasp.from_normalized(pred), world_limits(world))
+
+    return _run_action_on_case(case, world, cfg, seed, choose)
+
+
+def run_rule_on_case(case: GoalCase, world, cfg: GoalConfig, seed: int) -> dict:
+    """The pipeline's geometric rules on a case (a reference row): given the case's modification, the press
+    rule where it is a flatten and the world can press (``pipeline.subgoal.press_rule``), else the grasp rule
+    (``pipeline.subgoal.grasp_rule``); executed and measured as a policy's action is."""
+    from pipeline.geometry.modify import Modification
+    from pipeline.subgoal.grasp_rule import grasp_for
+    from pipeline.subgoal.press_rule import press_for_flatten
+
+    if (case.modification or {}).get("function") not in ("lengthen", "shorten", "thin", "flatten"):
+        raise ValueError(f"the rules need a modification sub-goal, not {case.modification!r}")
+    m = case.modification
+    mod = Modification(cluster=int(m["cluster"]), function=m["function"], direction=tuple(m["direction"]),
+                       weight=float(m["weight"]))
+
+    def choose(world):
+        if uses_press(case) and getattr(world, "can_press", False):
+            clay = getattr(case.perceived, "clay", None)
+            return press_for_flatten(case.clusters, case.subgoal, case.selected, clay=clay), False
+        limits = world_limits(world)
+        grasp = grasp_for(mod, case.clusters[case.selected], case.subgoal[case.selected], limits.get("z_min") or 0.0)
+        return clamp_grasp(grasp, limits)
+
+    return _run_action_on_case(case, world, cfg, seed, choose)
+
+
+def _run_action_on_case(case: GoalCase, world, cfg: GoalConfig, seed: int, choose: Callable) -> dict:
+    """Restore the case's world, execute the action ``choose(world) -> (Grasp | Press, clamped)`` returns,
+    and measure the result against the case's sub-goal (module docstring)."""
     from pipeline.geometry.distances import chamfer
 
     world.restore(case.snapshot)
     before_particles = np.array(world.particles(), copy=True)
-    pairs = StackPairs(case.clusters[None], case.subgoal[None], [case.selected])
-    state, goal = make_inputs(representation, pairs, n_points)
-    pressing = press_policy is not None and uses_press(case) and getattr(world, "can_press", False)
-    pred = from_frame((press_policy if pressing else policy).predict(state, goal),
-                      frame_anchors(representation, pairs))[0]
+    action, clamped = choose(world)
+    pressing = isinstance(action, Press)
     if pressing:
-        action, clamped = press_from_normalized(pred)
         world.press(action)
     else:
-        action, clamped = clamp_grasp(Grasp.from_normalized(pred), world_limits(world))
         world.grasp(action)
     after = perceive_clusters(world, seed=seed, previous=case.perceived)
     res = np.asarray(after.clusters, np.float32)

@@ -2,8 +2,9 @@
 
 Given the true grasp point, the closing direction is estimated as the direction of greatest width
 loss through it (the clay's extent along a horizontal line through the point, before minus after,
-over directions every ``step_deg``), and the fingertip distance as the clay's width after the grasp
-along the true direction. Their errors against the recorded actions say how much of (rz, d) the
+over directions every ``step_deg``), and the fingertip distance as the width after the grasp along the
+true direction of what the collection measured d against (``CollectConfig.width_of``: the clay's local
+width, or the selected cluster's own extent). Their errors against the recorded actions say how much of (rz, d) the
 observations carry at all, in the units Table 1 reports (normalised MSE), beside the MSE of always
 predicting the mean. A learned model sees less than this reference is given (it must also find the
 grasp point), so the reference is a guide to what is reachable, not a bound.
@@ -54,13 +55,19 @@ def wrapped_rz_error(est: np.ndarray, true: np.ndarray) -> np.ndarray:
 def assess(ds, every: int = 1, step_deg: float = 5.0) -> Identifiability:
     """The geometric reference on every ``every``-th tuple of a GraspDataset (whole clay before and after)."""
     actions = np.asarray(ds.actions, np.float64)
+    by_cluster = getattr(getattr(ds, "config", None), "width_of", "clay") == "cluster"
+    after_clusters = ds.selected_pairs()[1] if by_cluster else None
     rz_est, width_after, keep = [], [], []
     for i, (s, g) in enumerate(ds.full_pairs()):
         if i % every:
             continue
         a = actions[i]
         rz_est.append(rz_by_width_loss(s, g, a[:3], step_deg))
-        width_after.append(local_width(g, a[:3], a[3]))
+        if by_cluster:  # the selected region's own extent along the closing axis, as the collection drew d
+            axis = np.array([math.cos(a[3]), math.sin(a[3])])
+            width_after.append(float(np.ptp(np.asarray(after_clusters[i], np.float64)[:, :2] @ axis)))
+        else:
+            width_after.append(local_width(g, a[:3], a[3]))
         keep.append(i)
     if not keep:
         raise ValueError("no tuples to assess")

@@ -2,6 +2,13 @@
 a projection to a small latent, and two heads on that latent -- the pre-training distance head
 (gamma*CD + (1-gamma)*EMD between state and next state) and the action MLP (5D grasp in [-1, 1]).
 
+Two options of the action head, off in the paper's architectures (``geometry.py`` computes both from
+the input clouds; no learned part): ``width_profile`` feeds the head the state's and the sub-goal's
+horizontal extents along that many directions and their heights beside the latent, so a head on a
+frozen, direction-blind embedding can still see where the clay narrows; ``d_relative`` makes the head
+predict the fingertip distance as a fraction of the clay the plates sweep along the predicted closing
+axis, so a predicted grasp always closes on the clay it is aimed at.
+
 Architectures are JSON files in ``configs/`` (adding a model is adding a file); ``list_models()``
 shows them, ``create_model(name, in_dim)`` builds one. ``shared_weights`` (default true: a siamese
 network in the strict sense) makes the state and sub-goal branches one PointNet.
@@ -9,6 +16,7 @@ network in the strict sense) makes the state and sub-goal branches one PointNet.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +26,7 @@ from torch import nn
 from pipeline.common.config import from_dict, load_json_config, to_dict
 from pipeline.common.errors import InputError
 
+from .geometry import profile_dim, profile_features, relative_fingertip_distance
 from .pointnet import PointNetEncoder, feature_transform_regularizer
 
 CONFIG_DIR = Path(__file__).parent / "configs"
@@ -47,6 +56,16 @@ class ModelConfig:
     # point is predicted as an offset from that centroid, at most offset_range (normalised units) away.
     centre: bool = False
     offset_range: float = 1.0  # 1.0: anywhere in the action box (the full clay can be 12 cm wide)
+    # The action head's geometric inputs and outputs (geometry.py; 0 / false: the paper's head).
+    width_profile: int = 0  # directions of the extent profiles the head reads beside the latent
+    d_relative: bool = False  # d = a predicted fraction of the swept clay's extent along the closing axis
+    d_fraction_range: tuple[float, float] = (0.3, 1.3)  # the fraction's range (sigmoid-scaled)
+    # rz from a (cos 2rz, sin 2rz) pair the head predicts (a closing axis is the same under a half turn;
+    # the profile's second harmonic is linear in the extents, the angle is not)
+    rz_double_angle: bool = False
+    # whether the inputs and the predicted x, y, z are relative to an anchor (a framed representation:
+    # representation.FRAMED); set by representation.model_config_for, read by d_relative
+    framed: bool = False
 
 
 def list_models() -> list[str]:
@@ -154,7 +173,9 @@ class ActionModel(nn.Module):
         self.cfg, self.in_dim = cfg, in_dim
         self.embedding = SiameseEmbedding(cfg, in_dim)
         self.distance_head = _mlp([cfg.latent_dim, cfg.distance_hidden, 1])
-        self.action_head = _mlp([cfg.latent_dim, *cfg.action_hidden, 5], cfg.dropout)
+        extra = profile_dim(cfg.width_profile)
+        self.action_head = _mlp([cfg.latent_dim + extra, *cfg.action_hidden, 6 if cfg.rz_double_angle else 5],
+                                cfg.dropout)
         self._frozen = False
 
     # --- freezing -----------------------------------------------------------------------------
@@ -193,20 +214,39 @@ class ActionModel(nn.Module):
         cfg.centre; else None (absolute)."""
         return normalized_centroid(state) if self.cfg.centre else None
 
-    def action_from_latent(self, z: torch.Tensor, anchor: torch.Tensor | None = None) -> torch.Tensor:
-        """Latent (B, L) [and anchor (B, 3)] -> normalised grasp (B, 5) in [-1, 1]."""
+    @property
+    def reads_clouds(self) -> bool:
+        """Whether the action head needs the input clouds besides the latent (its geometric options)."""
+        return bool(self.cfg.width_profile or self.cfg.d_relative)
+
+    def action_from_latent(self, z: torch.Tensor, anchor: torch.Tensor | None = None,
+                           state: torch.Tensor | None = None, goal: torch.Tensor | None = None) -> torch.Tensor:
+        """Latent (B, L) [and anchor (B, 3)] -> normalised grasp (B, 5) in [-1, 1]. A head with geometric
+        options (``reads_clouds``) also needs the state and goal clouds (B, N, C) in metres."""
+        if self.reads_clouds and (state is None or goal is None):
+            raise ValueError("this action head reads the input clouds (width_profile / d_relative): pass them")
+        if self.cfg.width_profile:
+            z = torch.cat([z, profile_features(state, goal, self.cfg.width_profile, self.cfg.coord_scale)], dim=1)
         out = self.action_head(z)
         if not self.cfg.centre:
-            return torch.tanh(out)
-        if anchor is None:
-            raise ValueError("a centred model needs the anchor (normalised state centroid) of each item")
-        xyz = torch.clamp(anchor + self.cfg.offset_range * torch.tanh(out[:, :3]), -1.0, 1.0)
-        return torch.cat([xyz, torch.tanh(out[:, 3:])], dim=1)
+            xyz = torch.tanh(out[:, :3])
+        else:
+            if anchor is None:
+                raise ValueError("a centred model needs the anchor (normalised state centroid) of each item")
+            xyz = torch.clamp(anchor + self.cfg.offset_range * torch.tanh(out[:, :3]), -1.0, 1.0)
+        if self.cfg.rz_double_angle:  # atan2 of the pair is 2 rz; rz / (pi / 2) is the normalised rz
+            rz, raw_d = (torch.atan2(out[:, 4], out[:, 3]) / math.pi)[:, None], out[:, 5:6]
+        else:
+            rz, raw_d = torch.tanh(out[:, 3:4]), out[:, 4:5]
+        if not self.cfg.d_relative:
+            return torch.cat([xyz, rz, torch.tanh(raw_d)], dim=1)
+        d = relative_fingertip_distance(raw_d[:, 0], xyz, rz[:, 0], state, self.cfg.d_fraction_range, self.cfg.framed)
+        return torch.cat([xyz, rz, d[:, None]], dim=1)
 
     def predict_action(self, state: torch.Tensor, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, N, C) x 2 -> normalised grasp (B, 5) in [-1, 1] (x, y, z, rz, d), penalty."""
         z, reg = self.embed(state, goal)
-        return self.action_from_latent(z, self.anchor(state)), reg
+        return self.action_from_latent(z, self.anchor(state), state, goal), reg
 
     def forward(self, state: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """(B, N, C) state and sub-goal clouds, metres -> (B, 5) normalised grasps."""

@@ -139,13 +139,14 @@ def from_frame(actions: np.ndarray, anchors: np.ndarray | None) -> np.ndarray:
 
 def model_config_for(name_or_cfg, representation: str):
     """The ModelConfig a representation trains: a framed representation supplies its own frame, so a
-    centred architecture's centring (on the whole clay's centroid) is turned off for it."""
+    centred architecture's centring (on the whole clay's centroid) is turned off for it, and the model
+    is told its grasp points are relative to that frame (``framed``)."""
     from dataclasses import replace
 
     from .model import ModelConfig, model_config
 
     cfg = name_or_cfg if isinstance(name_or_cfg, ModelConfig) else model_config(name_or_cfg)
-    return replace(cfg, centre=False) if check_representation(representation) in FRAMED else cfg
+    return replace(cfg, centre=False, framed=True) if check_representation(representation) in FRAMED else cfg
 
 
 def compute_flow(states: np.ndarray, goals: np.ndarray, max_iter: int = 50) -> np.ndarray:

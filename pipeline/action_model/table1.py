@@ -37,6 +37,11 @@ PRESS_PREFIX = "press_"
 MODEL_LABELS = {"vinn": "VINN", "nn_greedy": "NN-greedy", "frozen": "DM frozen", "unfrozen": "DM unfrozen",
                 "end_to_end": "DM end-to-end", "random": "Random"}
 MODEL_LABELS.update({PRESS_PREFIX + k: f"{v} (press)" for k, v in list(MODEL_LABELS.items())})
+# A reference row beside Random, in the synthetic-goal experiment on modification sub-goals only: the
+# pipeline's geometric rules (grasp rule, press rule) given the modification itself, which no learned row
+# sees; it has no MSE (a recorded tuple has no modification to give it).
+RULE_KEY = "rule"
+MODEL_LABELS[RULE_KEY] = "Rules (given the modification)"
 REP_LABELS = {"flow": "Flow", "cluster": "Cluster", "full": "Full", "context": "Context", "-": "-"}
 COLUMNS = ["representation", "model", "val_mse", "val_mse_std", "test_mse", "test_mse_std", "cd", "cd_std",
            "emd", "emd_std", "hd", "hd_std", "moved_toward_goal"]
@@ -64,7 +69,10 @@ class Table1Config:
     def keys(self, rep: str) -> tuple[str, ...]:
         """The row keys recorded for representation ``rep`` ('-': Random)."""
         base = ("random",) if rep == "-" else POLICY_KEYS
-        return base + tuple(PRESS_PREFIX + k for k in base) if "press" in self.primitives else base
+        keys = base + tuple(PRESS_PREFIX + k for k in base) if "press" in self.primitives else base
+        if rep == "-" and self.goal_experiment and self.goals.subgoal == "modification":
+            keys += (RULE_KEY,)
+        return keys
 
 
 def debug_table1(cfg: Table1Config) -> Table1Config:
@@ -219,7 +227,7 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
         from .grasp_data import make_world
 
         log(f"building {cfg.goals.runs} synthetic-goal cases at preset {cfg.goals.preset}")
-        cases, world = make_goal_cases(cfg.goals, world_factory or make_world)
+        cases, world = make_goal_cases(cfg.goals, world_factory or make_world, collect=ds.config)
 
     def evaluate(seed: int, rep: str, key: str, policy, n_points: int, press=None) -> None:
         """MSE rows of ``key`` on its primitive's tuples; goal runs for a grasp key (``press``: the
@@ -248,6 +256,18 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
                                      press_policy=press)
             res.add_goal({"seed": seed, "representation": rep, "model": key, "run": i, **run})
 
+    def evaluate_rules(seed: int) -> None:
+        """The rules' reference row: no MSE (recorded as n/a), a goal run per case."""
+        from .evaluate import run_rule_on_case
+
+        if (seed, "-", RULE_KEY) not in res.mse:
+            res.add_mse({"seed": seed, "representation": "-", "model": RULE_KEY, "val_mse": None,
+                         "test_mse": None, "val_mse_dims": None, "test_mse_dims": None})
+        for i, case in enumerate(cases or []):
+            if (seed, "-", RULE_KEY, i) not in res.goal:
+                res.add_goal({"seed": seed, "representation": "-", "model": RULE_KEY, "run": i,
+                              **run_rule_on_case(case, world, cfg.goals, seed=int(1000 * seed + i))})
+
     for seed in cfg.seeds:
         torch.manual_seed(seed)
         for rep in cfg.representations:
@@ -263,6 +283,8 @@ def run_table1(cfg: Table1Config, *, debug: bool = False, progress: bool = True,
         evaluate(seed, "-", "random", BASELINES.create("random", seed=seed), 32, press=press_random)
         if press_random is not None:
             evaluate(seed, "-", PRESS_PREFIX + "random", BASELINES.create("random", seed=seed), 32)
+        if RULE_KEY in cfg.keys("-"):
+            evaluate_rules(seed)
     rows = aggregate(res, cfg)
     write_report(out, rows, cfg, res, ds, command=command, debug=debug, seconds=time.perf_counter() - t0,
                  fingerprint=fingerprint)

@@ -416,7 +416,8 @@ def train_actions(cfg: ActionConfig, out: str | Path, *, resume: bool = False, d
     save_kw = dict(kind="actions", config=to_dict(cfg), model_name=model_name, representation=cfg.representation)
     t_tr = dataset_targets(tr, cfg.representation)
     transform = _augmentation(cfg, t_tr)
-    if cfg.mode == "frozen" and transform is None:  # a frozen embedding maps each input to a fixed latent: embed once
+    if cfg.mode == "frozen" and transform is None and not model.reads_clouds:
+        # a frozen embedding maps each input to a fixed latent: embed once
         from .baselines import embed_batches
 
         train = (embed_batches(model, s_tr, g_tr), state_anchors(s_tr), t_tr)

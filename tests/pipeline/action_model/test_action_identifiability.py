@@ -57,6 +57,37 @@ def test_clean_squeezes_are_identified_and_noise_hides_them():
     assert noisy.rz_error_deg_median > clean.rz_error_deg_median
 
 
+class _ClusterPairs(_Pairs):
+    """A grasp set collected with d a fraction of the selected cluster's extent (width_of='cluster')."""
+
+    def __init__(self, states, goals, actions, clusters_after):
+        super().__init__(states, goals, actions)
+        self.config = type("Cfg", (), {"width_of": "cluster"})()
+        self.clusters_after = clusters_after
+
+    def selected_pairs(self):
+        return None, self.clusters_after
+
+
+def test_d_is_read_from_the_cluster_when_the_collection_measured_it_there():
+    rng = np.random.default_rng(2)
+    states, goals, actions, after = [], [], [], []
+    for _ in range(20):
+        lump = _cylinder(rng)
+        g = Grasp(0.0, 0.0, 0.01, float(rng.uniform(-1.2, 1.2)), float(rng.uniform(0.012, 0.026)))
+        squeezed = toy_squeeze(lump, g)
+        # the whole clay also holds a far-away lump along x the cluster does not: the clay's width sees it
+        far = lump + np.array([0.05, 0.0, 0.0])
+        states.append(np.concatenate([lump, far]))
+        goals.append(np.concatenate([squeezed, far]))
+        actions.append(g.as_array())
+        after.append(squeezed)
+    by_cluster = assess(_ClusterPairs(states, goals, actions, after))
+    by_clay = assess(_Pairs(states, goals, actions))
+    assert by_cluster.width_after_minus_d_mm_rms < 2.0  # the squeezed cluster is about d wide
+    assert by_cluster.d_mse < by_clay.d_mse
+
+
 def test_cli_prints_the_reference_and_refuses_bad_input(capsys):
     import json
 

@@ -188,6 +188,10 @@ def test_table1_debug_with_synthetic_goals_in_the_world(tmp_path, subgoal):
     for r in rows:
         assert float(r["cd"]) > 0 and float(r["hd"]) >= float(r["cd"]) / 2
         assert 0.0 <= float(r["moved_toward_goal"]) <= 1.0
+    # the rules' reference row, on modification sub-goals only, with no MSE
+    rules = [r for r in rows if r["model"].startswith("Rules")]
+    assert len(rules) == (subgoal == "modification")
+    assert all(r["test_mse"] == "nan" for r in rules)
 
 
 @pytest.mark.slow
@@ -241,3 +245,25 @@ def test_grasp_subgoals_are_reached_by_the_hidden_grasp():
         assert not run_policy_on_case(Fixed(away), "cluster", 32, case, world, cfg, seed=0)["moved"]
     with pytest.raises(InputError, match="sub-goal kind"):
         make_goal_cases(GoalConfig(subgoal="dream"))
+
+
+def test_the_rules_reference_acts_on_modification_subgoals_only():
+    """The Table 1 reference row: the pipeline's press rule on a flatten sub-goal, its grasp rule on the
+    others, executed and measured as a policy's action; a sub-goal with no modification is refused."""
+    from pipeline.action_model.evaluate import GoalConfig, make_goal_cases, run_rule_on_case
+    from pipeline.action_model.table1 import RULE_KEY
+
+    cfg = GoalConfig(preset="ci", shapes=("cube",), inits=1, runs=4)
+    cases, world = make_goal_cases(cfg)
+    for case in cases:
+        out = run_rule_on_case(case, world, cfg, seed=0)
+        assert out["primitive"] == ("press" if case.modification["function"] == "flatten" else "grasp")
+        assert out["region_cd_before"] > 0 and np.isfinite(out["region_cd_after"])
+    hidden = replace(cases[0], modification={"function": "grasp", "grasp": {}})
+    with pytest.raises(ValueError, match="modification sub-goal"):
+        run_rule_on_case(hidden, world, cfg, seed=0)
+    # the row exists only where sub-goals are modifications and the experiment runs
+    assert RULE_KEY in Table1Config().keys("-")
+    assert RULE_KEY not in Table1Config(goals=GoalConfig(subgoal="grasp")).keys("-")
+    assert RULE_KEY not in Table1Config(goal_experiment=False).keys("-")
+    assert RULE_KEY not in Table1Config().keys("cluster")
