@@ -213,15 +213,13 @@ def run_rule_on_case(case: GoalCase, world, cfg: GoalConfig, seed: int) -> dict:
     """The pipeline's geometric rules on a case (a reference row): given the case's modification, the press
     rule where it is a flatten and the world can press (``pipeline.subgoal.press_rule``), else the grasp rule
     (``pipeline.subgoal.grasp_rule``); executed and measured as a policy's action is."""
-    from pipeline.geometry.modify import Modification
+    from pipeline.geometry.modify import MODIFICATIONS, Modification
     from pipeline.subgoal.grasp_rule import grasp_for
     from pipeline.subgoal.press_rule import press_for_flatten
 
-    if (case.modification or {}).get("function") not in ("lengthen", "shorten", "thin", "flatten"):
+    if (case.modification or {}).get("function") not in MODIFICATIONS:
         raise ValueError(f"the rules need a modification sub-goal, not {case.modification!r}")
-    m = case.modification
-    mod = Modification(cluster=int(m["cluster"]), function=m["function"], direction=tuple(m["direction"]),
-                       weight=float(m["weight"]))
+    mod = Modification.from_dict(case.modification)
 
     def choose(world):
         if uses_press(case) and getattr(world, "can_press", False):

@@ -260,6 +260,15 @@ def local_width(clay: np.ndarray, point: np.ndarray, rz: float, band: float = 0.
     return float(t.max() - t.min())
 
 
+def d_reference_width(width_of: str, clay: np.ndarray, cluster: np.ndarray, point: np.ndarray, rz: float) -> float:
+    """What a grasp's d is a fraction of (``CollectConfig.width_of``), m: the clay's (M, 3) ``local_width``
+    through ``point`` along the closing axis ('clay'), or the cluster's (P, 3) own horizontal extent along
+    it ('cluster')."""
+    if width_of == "cluster":
+        return float(np.ptp(np.asarray(cluster, np.float64)[:, :2] @ np.array([math.cos(rz), math.sin(rz)])))
+    return local_width(clay, point, rz)
+
+
 def sample_grasp(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
                  rng: np.random.Generator, *, z_min: float = 0.0, d_max: float | None = None,
                  d_fraction: tuple[float, float] | None = None) -> tuple[Grasp, int]:
@@ -273,10 +282,7 @@ def sample_grasp(clusters: np.ndarray, clay: np.ndarray, cfg: CollectConfig,
     centroids = clusters.mean(1)
     target = centroids[k] + rng.normal(0.0, cfg.aim_noise, size=3)
     rz = float(rng.uniform(-cfg.rz_limit, cfg.rz_limit) * math.pi / 2)
-    if cfg.width_of == "cluster":
-        width = float(np.ptp(np.asarray(clusters[k], np.float64)[:, :2] @ np.array([math.cos(rz), math.sin(rz)])))
-    else:
-        width = local_width(clay, target, rz)
+    width = d_reference_width(cfg.width_of, clay, clusters[k], target, rz)
     d = float(rng.uniform(*(d_fraction or cfg.d_fraction))) * width
     lo = {key: b[0] for key, b in ACTION_BOUNDS.items()}
     hi = {key: b[1] for key, b in ACTION_BOUNDS.items()}

@@ -21,7 +21,7 @@ import numpy as np
 
 from pipeline.world.base import ACTION_BOUNDS
 
-from .grasp_data import local_width
+from .grasp_data import d_reference_width, local_width
 
 
 @dataclass
@@ -55,19 +55,17 @@ def wrapped_rz_error(est: np.ndarray, true: np.ndarray) -> np.ndarray:
 def assess(ds, every: int = 1, step_deg: float = 5.0) -> Identifiability:
     """The geometric reference on every ``every``-th tuple of a GraspDataset (whole clay before and after)."""
     actions = np.asarray(ds.actions, np.float64)
-    by_cluster = getattr(getattr(ds, "config", None), "width_of", "clay") == "cluster"
-    after_clusters = ds.selected_pairs()[1] if by_cluster else None
+    width_of = getattr(getattr(ds, "config", None), "width_of", "clay")
+    after_clusters = ds.selected_pairs()[1] if width_of == "cluster" else None
     rz_est, width_after, keep = [], [], []
     for i, (s, g) in enumerate(ds.full_pairs()):
         if i % every:
             continue
         a = actions[i]
         rz_est.append(rz_by_width_loss(s, g, a[:3], step_deg))
-        if by_cluster:  # the selected region's own extent along the closing axis, as the collection drew d
-            axis = np.array([math.cos(a[3]), math.sin(a[3])])
-            width_after.append(float(np.ptp(np.asarray(after_clusters[i], np.float64)[:, :2] @ axis)))
-        else:
-            width_after.append(local_width(g, a[:3], a[3]))
+        # after the grasp, what the collection drew d against (the clay, or the selected region itself)
+        cluster = after_clusters[i] if after_clusters is not None else None
+        width_after.append(d_reference_width(width_of, g, cluster, a[:3], a[3]))
         keep.append(i)
     if not keep:
         raise ValueError("no tuples to assess")
