@@ -30,6 +30,10 @@ The effect model's fidelity, over the pipeline's actions it judged (all shapes a
 ``pipeline_effect_judged_n``, ``pipeline_effect_closer_pct`` (the share that truly brought the particles
 closer to goal.ply), ``pipeline_effect_true_mean_mm`` and ``pipeline_effect_predicted_mean_mm`` (the mean
 true change of that distance and the mean change the model predicted of the distance it scores).
+Closed-loop sub-goal reach (pipeline.action_model.reach), over all shapes and seeds, for ``pipeline`` and
+``pipeline_rule`` by whose action it was (``model_grasp``, ``rule_grasp``, ``model_press``, ``rule_press``):
+``<source>_reach_<who>_n`` actions, ``..._moved_pct`` the share that brought the selected cluster closer (CD)
+to the reasoner's sub-goal cluster, ``..._closer_median_pct`` the median relative fall of that distance.
 
 Notes: ``batch_s``, the wall time of this call's batch, and ``trials_reused_n``, how many of its trials were
 already finished in ``--work`` and only measured (a rerun on finished trials takes seconds: its ``batch_s``
@@ -53,15 +57,19 @@ SOURCES = ("pipeline", "oracle")
 RULE = "pipeline_rule"
 MEASURED = (*SOURCES, RULE)
 IMPROVED = 0.05  # a shape counts as improved when its end distance is this share below the placed one
+# whose refinement actions the sub-goal reach figures are kept for (pipeline.action_model.reach.SOURCES)
+REACH_NAMES = {"action model": "model_grasp", "grasp rule": "rule_grasp", "press model": "model_press",
+               "press rule": "rule_press"}
 MIN_PIECE_BALLS = 0.1  # a piece holds at least this share of one ball's particles
 
 
 def measure_trial(trial: str | Path) -> dict:
     """Replay a finished trial in a fresh world and measure it on the particles: {"placed_mm", "final_mm",
     "gain_pct", "pieces_n", "actions_n", "model_grasps_n", "rule_grasps_n", "presses_n", "trial_s"} (module
-    docstring)."""
+    docstring), with its refinement actions' sub-goal reach ("reach": pipeline.action_model.reach.trial_reach)."""
     import numpy as np
 
+    from pipeline.action_model.reach import trial_reach
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.pieces import count_pieces
     from pipeline.runner.stages import make_world
@@ -105,7 +113,7 @@ def measure_trial(trial: str | Path) -> dict:
             "model_grasps_n": sum(c.startswith("action model") for c in chosen),
             "rule_grasps_n": sum(c.startswith("grasp rule") for c in chosen),
             "presses_n": sum(a["kind"] == "press" for a in actions),
-            "effect_predicted_mm": predicted, "effect_true_mm": true,
+            "effect_predicted_mm": predicted, "effect_true_mm": true, "reach": trial_reach(trial),
             "trial_s": float(sum((reader.meta.get("timings") or {}).values()))}
 
 
@@ -146,6 +154,9 @@ def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
         out["pipeline_effect_closer_pct"] = 100.0 * sum(t < 0 for t in true) / len(true)
         out["pipeline_effect_true_mean_mm"] = mean(true)
         out["pipeline_effect_predicted_mean_mm"] = mean(pred)
+    for source in ("pipeline", RULE):
+        for name, value in reach_figures([x for r in rows if r["source"] == source for x in r.get("reach", [])]).items():
+            out[f"{source}_{name}"] = value
     ratios = [mean([r["final_mm"] for r in by[(sh, "pipeline")]]) / mean([r["final_mm"] for r in by[(sh, "oracle")]])
               for sh in SHAPES if (sh, "pipeline") in by and (sh, "oracle") in by]
     if ratios:
@@ -154,6 +165,19 @@ def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
               for sh in SHAPES if (sh, "pipeline") in by and (sh, RULE) in by]
     if ratios:
         out["pipeline_model_to_rule_final_pct"] = 100.0 * float(statistics.median(ratios))
+    return out
+
+
+def reach_figures(records: list[dict]) -> dict[str, float]:
+    """``reach_<who>_{n,moved_pct,closer_median_pct}`` of sub-goal reach records (REACH_NAMES: whose action)."""
+    from pipeline.action_model.reach import summarize_reach
+
+    out = {}
+    for source, s in summarize_reach(records).items():
+        slug = REACH_NAMES.get(source)
+        if slug:
+            out.update({f"reach_{slug}_n": float(s["n"]), f"reach_{slug}_moved_pct": s["moved_pct"],
+                        f"reach_{slug}_closer_median_pct": s["closer_median_pct"]})
     return out
 
 
@@ -209,7 +233,8 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | N
         res.add(name, value)
     res.notes.update({"seeds": seeds, "work": str(work), "improved_threshold_pct": 100 * IMPROVED,
                       "action_model": cfg.trial.action_model, "press_source": cfg.trial.press_source,
-                      "press_model": cfg.trial.press_model, "rows": rows})
+                      "press_model": cfg.trial.press_model,
+                      "rows": [{k: v for k, v in r.items() if k != "reach"} for r in rows]})
     return res
 
 

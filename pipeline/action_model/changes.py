@@ -6,7 +6,8 @@ is the Chamfer distance between the selected cluster before and the same region 
 changes are the distance between a cluster and its sub-goal: for the paper's synthetic sub-goals
 (a random modification of one cluster, as Table 1's goal experiment draws them) on the dataset's own
 states, and for the sub-goals a reasoner asked of a real trial (each refinement step's
-``cd_to_subgoal_before`` in its action.json). Both are in millimetres.
+``cd_to_subgoal_before`` in its action.json). Both are in millimetres. For trials the report adds what
+their executed actions made of those requests (``reach``: pipeline.action_model.reach.summarize_reach).
 
 Note the dataset's before and after are two perceptions (two camera-noise draws, the second
 warm-started from the first), so a step that changes nothing still shows a floor of sensor and
@@ -155,6 +156,10 @@ def compare(ds, cfg: ChangesConfig, trials: list[str | Path] = ()) -> tuple[dict
     }
     if floor is not None:
         report["perception_floor"] = quantiles(floor)
+    if trials:  # what the trials' executed actions made of those requests (closed loop)
+        from .reach import summarize_reach, trial_reach
+
+        report["reach"] = summarize_reach([r for t in trials for r in trial_reach(t)])
     raw = {**{f"step: {k}": v for k, v in steps.items() if k != "all"},
            **{f"requested: {k}": v for k, v in requests.items()}}
     if floor is not None:

@@ -22,9 +22,12 @@ import math
 import torch
 
 from pipeline.world.base import ACTION_BOUNDS
+from pipeline.world.config import GripperConfig
 
-PLATE_HALF = 0.01  # m, half the fingertip plate's width and height (the simulator's 2 cm plates)
-OPEN_HALF = 0.04  # m, half the fingertips' full opening
+# m, halves of the simulator's fingertip plate (across the closing axis, and in z) and of its full opening
+PLATE_HALF_WIDTH = GripperConfig.plate_width / 2
+PLATE_HALF_HEIGHT = GripperConfig.plate_height / 2
+OPEN_HALF = GripperConfig.open_width / 2
 MIN_SWEPT_POINTS = 3  # fewer points in the slab: the cloud's whole extent along the axis is used
 
 
@@ -81,7 +84,7 @@ def swept_extent(cloud: torch.Tensor, point: torch.Tensor, rz: torch.Tensor) -> 
     rel = cloud[..., :3] - point[:, None, :]
     t = (rel[..., :2] * u[:, None, :]).sum(-1)
     across = (rel[..., :2] * v[:, None, :]).sum(-1)
-    inside = (across.abs() < PLATE_HALF) & (rel[..., 2].abs() < PLATE_HALF) & (t.abs() < OPEN_HALF)
+    inside = (across.abs() < PLATE_HALF_WIDTH) & (rel[..., 2].abs() < PLATE_HALF_HEIGHT) & (t.abs() < OPEN_HALF)
     inf = torch.tensor(float("inf"), dtype=t.dtype, device=t.device)
     slab = torch.where(inside, t, -inf).amax(1) - torch.where(inside, t, inf).amin(1)
     whole = t.amax(1) - t.amin(1)

@@ -1,4 +1,4 @@
-"""`sculpt train collect|pretrain|actions|evaluate|table1|changes|identifiability`: the grasp dataset and the action model.
+"""`sculpt train collect|pretrain|actions|evaluate|table1|changes|identifiability|reach`: the grasp dataset and the action model.
 
 Every command writes its full config next to its output; long ones show a progress bar and resume
 (collect always; pretrain/actions with --resume; table1 reuses what its work folder holds).
@@ -104,6 +104,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     ch.add_argument("--config", default=None, help="JSON file with the ChangesConfig")
     ch.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     ch.set_defaults(func=_changes)
+
+    r = tsub.add_parser("reach", help="did trials' refinement actions move their clusters toward the reasoner's "
+                                      "sub-goals; with --search, the best one action could do (writes reach.json)")
+    r.add_argument("trials", nargs="+", help="trial directories")
+    r.add_argument("--out", required=True, help="folder for reach.json, reach.md (and search/, search.json)")
+    r.add_argument("--search", action="store_true", help="replay each trial and try a grid of single actions at "
+                                                         "every refinement step (minutes per trial; resumable)")
+    r.add_argument("--config", default=None, help="JSON file with the SearchConfig")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_reach)
 
     m = tsub.add_parser("models", help="list the action model architectures")
     m.set_defaults(func=_models)
@@ -221,6 +232,27 @@ def _changes(args) -> int:
     write_json(out / "changes.json", report)
     plot_changes(raw, out / "changes.png", cfg.bins)
     print(json.dumps(report))
+    return 0
+
+
+def _reach(args) -> int:
+    from pathlib import Path
+
+    from pipeline.action_model.reach import summarize_reach, trial_reach
+    from pipeline.action_model.reach_report import reach_markdown
+    from pipeline.action_model.reach_search import SearchConfig, search_trials
+    from pipeline.common.io import write_json
+
+    out = Path(args.out)
+    records = [r for t in args.trials for r in trial_reach(t)]
+    report = {"trials": [str(t) for t in args.trials], "command": ["sculpt", *sys.argv[1:]],
+              "summary": summarize_reach(records), "records": records}
+    if args.search:
+        cfg = _config(SearchConfig, args, {})
+        report["search"] = search_trials(list(args.trials), out, cfg, progress=not args.quiet)["summary"]
+    write_json(out / "reach.json", report)
+    (out / "reach.md").write_text(reach_markdown(report))
+    print(json.dumps({k: report[k] for k in ("summary", "search") if k in report}))
     return 0
 
 

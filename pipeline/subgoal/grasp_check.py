@@ -30,13 +30,15 @@ import math
 import numpy as np
 
 from pipeline.world.base import Grasp
+from pipeline.world.config import GripperConfig
 
 REACH_MARGIN = 0.002  # m
 MAX_ANGLE = math.radians(30.0)
 MIN_D_SHARE = 0.6
 ISOLATION_MARGIN = 0.006  # m
-PLATE = (0.02, 0.02)  # m, fingertip plate width and height (the simulator's; a robot passes its own)
-OPEN_WIDTH = 0.08  # m, the fingertips' full opening (the simulator's; a robot passes its own)
+# m, the simulator's fingertip plate (width, height) and full opening (a robot passes its own)
+PLATE = (GripperConfig.plate_width, GripperConfig.plate_height)
+OPEN_WIDTH = GripperConfig.open_width
 ISOTROPIC = 0.25  # eigenvalue gap under this share of the largest |eigenvalue|: no preferred direction
 
 

@@ -48,6 +48,30 @@ def test_summary_gives_the_models_worth_against_the_rules():
     assert out["pipeline_model_to_rule_final_pct"] == pytest.approx(100 * float(np.median(ratios)))
 
 
+def test_summary_gives_the_sub_goal_reach_of_each_sources_actions():
+    """<source>_reach_<who>_*: over all shapes, the share of a source's actions that brought their cluster
+    closer to the reasoner's sub-goal and the median relative fall of that distance."""
+    def rec(src, moved, closer):
+        return {"source": src, "function": "lengthen", "moved": moved, "closer_pct": closer,
+                "extent_before_mm": [10.0] * 3,
+                "extent_goal_mm": [20.0, 10.0, 10.0], "extent_after_mm": [11.0, 9.0, 12.0]}
+
+    rows = []
+    for i, shape in enumerate(SHAPES):
+        r = _row(shape, "pipeline", 0, 5.0, 4.5)
+        r["reach"] = [rec("action model", i < 2, 5.0 if i < 2 else -4.0), rec("press rule", True, 30.0)]
+        rows.append(r)
+        rule = _row(shape, "pipeline_rule", 0, 5.0, 4.5)
+        rule["reach"] = [rec("grasp rule", i < 4, 2.0 if i < 4 else -1.0)]
+        rows.append(rule)
+    out = summarize_rows(rows, [0])
+    assert out["pipeline_reach_model_grasp_n"] == 8 and out["pipeline_reach_model_grasp_moved_pct"] == 25.0
+    assert out["pipeline_reach_model_grasp_closer_median_pct"] == -4.0
+    assert out["pipeline_reach_rule_press_moved_pct"] == 100.0 and "pipeline_reach_rule_grasp_n" not in out
+    assert out["pipeline_rule_reach_rule_grasp_moved_pct"] == 50.0
+    assert out["pipeline_rule_reach_rule_grasp_closer_median_pct"] == pytest.approx(0.5)
+
+
 def test_summary_gives_the_effect_models_fidelity_over_the_pipelines_judged_actions():
     rows = []
     for i, shape in enumerate(SHAPES):

@@ -61,6 +61,18 @@ def test_swept_extent_is_the_clay_between_the_plates():
     assert float(far[0]) == pytest.approx(0.032, abs=0.001)
 
 
+def test_the_swept_slab_is_the_grasp_checks_and_the_simulators_gripper():
+    """The model's swept extent and the pipeline's grasp check read the same plates: the simulator's."""
+    from pipeline.action_model import geometry
+    from pipeline.subgoal import grasp_check
+    from pipeline.world.config import GripperConfig
+
+    g = GripperConfig()
+    assert (2 * geometry.PLATE_HALF_WIDTH, 2 * geometry.PLATE_HALF_HEIGHT) == grasp_check.PLATE \
+        == (g.plate_width, g.plate_height)
+    assert 2 * geometry.OPEN_HALF == grasp_check.OPEN_WIDTH == g.open_width
+
+
 def test_relative_d_is_a_fraction_of_the_swept_extent():
     ball = _ball()[None].repeat(3, 1, 1)
     xyz = torch.tensor(normalize_positions(np.array([[0.01, 0.0, 0.008]] * 3)))

@@ -64,6 +64,60 @@ def test_bench_pairs_each_judged_action_with_its_true_change(line_trial):
     assert sum(m["effect_true_mm"]) == pytest.approx(m["final_mm"] - m["placed_mm"], abs=1e-9)
 
 
+def test_reach_reads_each_refinement_actions_distances_as_the_pipeline_measured_them(line_trial):
+    """pipeline.action_model.reach rebuilds each action's sub-goal from the step before's clusters.npz and
+    finds the cluster after through the warm-started permutation: the distances it would compute from the
+    files are the ones the pipeline logged live."""
+    from pipeline.action_model.reach import trial_reach
+    from pipeline.geometry.distances import chamfer
+    from pipeline.geometry.modify import Modification, apply_modification
+    from pipeline.perception.perceive import Perceived
+    from pipeline.runner.stages import cluster_now
+
+    r = TrialReader(line_trial)
+    steps = {s.index: s for s in r.steps()}
+    recs = trial_reach(line_trial)
+    assert [x["step"] for x in recs] == [4, 5] and {x["source"] for x in recs} == {"press rule"}
+    for x in recs:
+        mod = Modification.from_dict(steps[x["step"]].action["modification"])
+        before = steps[x["step"] - 1].clusters()["clusters"]
+        goal = apply_modification(before, mod)[mod.cluster]
+        after = Perceived.from_npz_dict(steps[x["step"]].clusters())
+        assert chamfer(before[mod.cluster], goal) * 1000 == pytest.approx(x["before_mm"], rel=1e-5)
+        assert chamfer(after.clusters[cluster_now(after, mod.cluster)], goal) * 1000 == pytest.approx(x["after_mm"],
+                                                                                                      rel=1e-5)
+        # flatten asks the height scaled by 1 - weight / 2; a press lowers it
+        assert x["extent_goal_mm"][0] == pytest.approx(x["extent_before_mm"][0] * (1 - mod.weight / 2), rel=1e-6)
+        assert x["extent_after_mm"][0] < x["extent_before_mm"][0]
+
+
+def test_search_replays_the_trial_and_tries_single_actions_at_each_step(line_trial, tmp_path, monkeypatch):
+    """pipeline.action_model.reach_search: the replayed recorded action reproduces the logged distance, each
+    step gets its candidates' best, and a rerun reuses what the folder holds (a changed config is refused)."""
+    from pipeline.action_model import reach_search
+    from pipeline.action_model.reach_search import SearchConfig, search_trials
+
+    cfg = SearchConfig(turns=2, d_fractions=(0.6,), press_turns=1, press_depths=(0.0,), kinds=("press",))
+    rep = search_trials([line_trial], tmp_path / "r", cfg, progress=False)
+    recs = rep["records"]
+    assert [r["step"] for r in recs] == [4, 5] and all(r["recorded_matches"] for r in recs)
+    for r in recs:
+        assert r["candidates_n"] >= 3 and r["best_press_after_mm"] is not None
+        assert r["best_after_mm"] == min(r["best_grasp_after_mm"], r["best_press_after_mm"])
+        assert r["before_recomputed_mm"] == pytest.approx(r["before_mm"], rel=1e-5)
+        assert r["best_action"]["kind"] == ("press" if r["best_press_after_mm"] < r["best_grasp_after_mm"] else "grasp")
+        weights = [w["weight"] for w in r["other_weights"]]
+        assert weights == [w for w in cfg.weights if w != r["weight"]] and weights
+        # a smaller flatten asks less: the clay is nearer to it before
+        assert all(w["before_mm"] < r["before_mm"] for w in r["other_weights"] if w["weight"] < r["weight"])
+    assert rep["summary"]["flatten"]["n"] == 2 and rep["summary"]["all"]["recorded_matches_pct"] == 100.0
+    monkeypatch.setattr(reach_search, "_distance_after", lambda *a, **k: pytest.fail("re-ran a searched step"))
+    assert search_trials([line_trial], tmp_path / "r", cfg, progress=False)["records"] == recs
+    with pytest.raises(InputError) as e:
+        search_trials([line_trial], tmp_path / "r", SearchConfig(turns=3), progress=False)
+    assert "config.json" in str(e.value)
+
+
 def test_pipeline_trial_writes_its_goal_and_evaluation_measures_against_it(line_trial, tmp_path):
     r = TrialReader(line_trial)
     assert r.meta["goal"] == "goal.ply" and r.meta["goal_made"]["prior"] == "line"

@@ -1,0 +1,52 @@
+"""reach.md: the tables of a `sculpt train reach` report (reach.json), for a person to read."""
+
+from __future__ import annotations
+
+
+def _f(v, fmt: str = "{:.1f}") -> str:
+    return "n/a" if v is None else fmt.format(v)
+
+
+def reach_markdown(report: dict) -> str:
+    """Markdown tables of a reach report ({"summary", optional "search"}, as `sculpt train reach` writes)."""
+    lines = ["# Sub-goal reach", "", f"Trials: {len(report.get('trials', []))}. Command: "
+             f"`{' '.join(report.get('command', []))}`", "",
+             "## The executed actions (closed loop)", "",
+             "Moved: the share of actions after which the selected cluster's region was closer (Chamfer) to its "
+             "sub-goal cluster; closer: the median relative fall of that distance.", "",
+             "| whose action | n | moved | closer (median) |", "| --- | --- | --- | --- |"]
+    for name, s in report["summary"].items():
+        lines.append(f"| {name} | {s['n']} | {_f(s['moved_pct'])}% | {_f(s['closer_median_pct'])}% |")
+    lines += ["", "Extents (5-95% range) along the axis the modification acts on, across it and along the third "
+              "axis: the median change asked and made.", "",
+              "| whose action | function | n | asked along | made along | made across | made third |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, s in report["summary"].items():
+        if name == "all":
+            continue
+        for fn, e in s.get("by_function", {}).items():
+            lines.append(f"| {name} | {fn} | {e['n']} | {_f(e['asked_axis_pct'], '{:+.1f}')}% | "
+                         f"{_f(e['made_axis_pct'], '{:+.1f}')}% | {_f(e['made_across_pct'], '{:+.1f}')}% | "
+                         f"{_f(e['made_third_pct'], '{:+.1f}')}% |")
+    search = report.get("search")
+    if search:
+        lines += ["", "## The best single action (search)", "",
+                  "Each step replayed and a grid of single actions tried from the same state (recorded: the trial's "
+                  "own action; any: some candidate moved the cluster closer; best closer: the best candidate's "
+                  "relative fall of the distance, median over steps; candidates closer: the share of candidates "
+                  "that moved it closer, median over steps).", "",
+                  "| sub-goal | n | recorded moved | any moved (grasp / press) | best closer (median) | "
+                  "candidates closer | replay matches |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for fn, s in search.items():
+            lines.append(f"| {fn} | {s['n']} | {_f(s['recorded_moved_pct'])}% | {_f(s['any_moved_pct'])}% "
+                         f"({_f(s['grasp_any_moved_pct'])}% / {_f(s['press_any_moved_pct'])}%) | "
+                         f"{_f(s['best_closer_median_pct'])}% | {_f(s['candidates_closer_median_pct'])}% | "
+                         f"{_f(s['recorded_matches_pct'])}% |")
+        lines += ["", "The same candidates against the step's modification at other weights:", "",
+                  "| sub-goal | weight | n | recorded moved | any moved | best closer (median) |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for fn, s in search.items():
+            for w, x in s.get("other_weights", {}).items():
+                lines.append(f"| {fn} | {w} | {x['n']} | {_f(x['recorded_moved_pct'])}% | {_f(x['any_moved_pct'])}% "
+                             f"| {_f(x['best_closer_median_pct'])}% |")
+    return "\n".join(lines) + "\n"

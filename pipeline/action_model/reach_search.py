@@ -1,0 +1,271 @@
+"""The best one action can do for a trial's sub-goals: how far a refinement action's target is from what
+the robot can make in one step.
+
+For each refinement step of a finished trial (a `refine` event with both sub-goal distances; see
+pipeline.action_model.reach) the trial is replayed in a fresh world to the state before the step (the
+simulator is deterministic for the trial's seed), and a grid of single actions is tried there on copies of
+the state: grasps at the selected cluster's centroid along SEARCH_TURNS closing directions, closing to
+D_FRACTIONS of the cluster's extent along that direction, at the cluster's centroid height and at the
+lowest grasp; and, where the world can press, presses at the centroid with PRESS_TURNS pad rotations at
+the sub-goal's top and PRESS_DEPTHS about it. Each result is captured and perceived as the trial's next
+step was (the same camera-noise stream: the world draws it by the number of actions done; clustering
+warm-started from the step before's clusters), and the selected cluster's region after is measured
+against its sub-goal exactly as the pipeline measured it. The recorded action is executed the same way
+first, and must reproduce the distance the trial logged (``recorded_matches``): the check that the replay
+is the trial's.
+
+Per step: the recorded action's distance after, the best candidate's (grasps and presses apart; the best
+one's record as ``best_action``), and the
+share of candidates that brought the cluster closer; and the same against the step's modification at other
+weights (``SearchConfig.weights``: the same candidates measured against smaller requests of the same kind). "No candidate closer" on most of a kind of sub-goal
+says the sub-goals, not the model, are out of one action's reach.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.common.errors import InputError
+from pipeline.common.io import read_json, write_json
+
+SEARCH_TURNS = 8  # closing directions: every 22.5 degrees
+D_FRACTIONS = (0.4, 0.6, 0.8, 0.95)  # fingertip distance / the cluster's extent along the closing axis
+PRESS_TURNS = 4  # pad rotations: every 45 degrees
+PRESS_DEPTHS = (-0.002, 0.0, 0.002)  # m about the sub-goal's top (TOP_QUANTILE of its z)
+TOP_QUANTILE = 0.95
+EXTENT_QUANTILES = (0.02, 0.98)
+MATCH_TOL_MM = 1e-3  # the recorded action's replayed distance must equal the logged one to this
+
+
+@dataclass
+class SearchConfig:
+    """What ``sculpt train reach --search`` tries at each step."""
+
+    turns: int = SEARCH_TURNS
+    d_fractions: tuple[float, ...] = D_FRACTIONS
+    press_turns: int = PRESS_TURNS
+    press_depths: tuple[float, ...] = PRESS_DEPTHS
+    kinds: tuple[str, ...] = ("grasp", "press")  # which refinement steps are searched (by the executed kind)
+    # the same modification at these weights is measured too (the same candidates, other sub-goals): would
+    # a smaller request of the same kind be within one action's reach?
+    weights: tuple[float, ...] = (0.1, 0.25, 0.5)
+
+
+def grasp_candidates(cluster: np.ndarray, limits: dict, cfg: SearchConfig) -> list:
+    """Grasps (pipeline.world.base.Grasp) at the centroid of ``cluster`` (P, 3) m: cfg.turns closing
+    directions x cfg.d_fractions of its extent along each x two heights (its centroid's, and the lowest
+    grasp), kept inside ACTION_BOUNDS and the world's limits."""
+    from pipeline.world.base import ACTION_BOUNDS, ACTION_KEYS, Grasp, wrap_rz
+    from pipeline.world.limits import clamp_grasp
+
+    c = np.asarray(cluster, np.float64)
+    centre = c.mean(0)
+    z_low = float(limits.get("z_min") or 0.0)
+    heights = sorted({max(float(centre[2]), z_low), z_low})
+    out = []
+    for k in range(int(cfg.turns)):
+        rz = wrap_rz(math.pi * k / int(cfg.turns))
+        axis = np.array([math.cos(rz), math.sin(rz)])
+        lo, hi = np.quantile(c[:, :2] @ axis, EXTENT_QUANTILES)
+        for f in cfg.d_fractions:
+            for z in heights:
+                want = (float(centre[0]), float(centre[1]), z, rz, float(f) * float(hi - lo))
+                g = Grasp(*(float(np.clip(v, *ACTION_BOUNDS[k])) for k, v in zip(ACTION_KEYS, want)))
+                out.append(clamp_grasp(g, limits)[0])
+    return out
+
+
+def press_candidates(cluster: np.ndarray, goal: np.ndarray, cfg: SearchConfig) -> list:
+    """Presses (pipeline.world.base.Press) at the centroid of ``cluster`` (P, 3) m: cfg.press_turns pad
+    rotations x cfg.press_depths about the top of ``goal`` (its sub-goal cluster), inside PRESS_BOUNDS."""
+    from pipeline.world.base import PRESS_BOUNDS, Press, wrap_rz
+
+    centre = np.asarray(cluster, np.float64).mean(0)
+    top = float(np.quantile(np.asarray(goal, np.float64)[:, 2], TOP_QUANTILE))
+    x = float(np.clip(centre[0], *PRESS_BOUNDS["x"]))
+    y = float(np.clip(centre[1], *PRESS_BOUNDS["y"]))
+    return [Press(x, y, float(np.clip(top + dz, *PRESS_BOUNDS["z"])), wrap_rz(math.pi * k / int(cfg.press_turns)))
+            for k in range(int(cfg.press_turns)) for dz in cfg.press_depths]
+
+
+def _distance_after(world, snap, record: dict, previous, goals: list[np.ndarray], cluster: int,
+                    seed: int) -> list[float]:
+    """Restore ``snap``, execute ``record``, perceive as the trial did, and return the CD (m) of the
+    cluster's region after to each of ``goals``."""
+    from pipeline.geometry.distances import chamfer
+    from pipeline.perception import perceive
+    from pipeline.runner.stages import cluster_now
+    from pipeline.world.actions import execute
+
+    world.restore(snap)
+    execute(world, record)
+    per = perceive(world.observe(), seed=seed, previous=previous)
+    region = np.asarray(per.clusters)[cluster_now(per, cluster)]
+    return [float(chamfer(region, g)) for g in goals]
+
+
+def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None, on_step=None) -> list[dict]:
+    """One record per searched refinement step of ``trial`` (module docstring). ``done``: {step: record}
+    already measured (kept, not re-run); ``on_step(record)`` is called after each new one."""
+    from pipeline.geometry.distances import chamfer
+    from pipeline.geometry.modify import Modification, apply_modification
+    from pipeline.perception.perceive import Perceived
+    from pipeline.runner.stages import make_world
+    from pipeline.runner.trial import config_of_trial
+    from pipeline.trial import TrialReader
+    from pipeline.world.actions import execute, record_of, recorded
+    from pipeline.world.limits import world_limits
+
+    from .reach import source_of
+
+    done = dict(done or {})
+    reader = TrialReader(trial)
+    steps = {s.index: s for s in reader.steps()}
+    events = {int(e["step"]): e for e in reader.events()
+              if e.get("kind") == "refine" and "cd_to_subgoal_after" in e and "cd_to_subgoal_before" in e}
+    missing = sorted(set(range(max(events) + 1)) - set(steps)) if events else []
+    if missing:
+        raise InputError(f"the refine events reach step {max(events)}, but the trial has no finished step "
+                         f"{missing[0]} to replay", file=str(reader.root / "steps"), field="step", value=missing[0])
+    wanted = sorted(s for s in events if str(steps[s].action.get("kind")) in cfg.kinds)
+    tcfg = config_of_trial(trial)
+    out = [done[s] for s in wanted if s in done]
+    todo = [s for s in wanted if s not in done]
+    if not todo:
+        return sorted(out, key=lambda r: r["step"])
+    world = make_world(tcfg)
+    limits = world_limits(world)
+    for i in range(max(todo) + 1):
+        if i in todo:
+            action = steps[i].action
+            mod = Modification.from_dict(action["modification"])
+            before = steps[i - 1].clusters()
+            clusters = np.asarray(before["clusters"], np.float64)
+            goal = apply_modification(clusters, mod)[mod.cluster]
+            weights = [w for w in cfg.weights if w != mod.weight]
+            goals = [goal] + [apply_modification(clusters, replace(mod, weight=float(w)))[mod.cluster] for w in weights]
+            previous = Perceived.from_npz_dict(before)
+            snap = world.snapshot()
+            measure = lambda rec: _distance_after(world, snap, rec, previous, goals, mod.cluster, tcfg.seed)  # noqa: E731
+            rec_after = measure(recorded(action))
+            tried = [record_of(g) for g in grasp_candidates(clusters[mod.cluster], limits, cfg)]
+            n_grasps = len(tried)
+            if world.can_press and cfg.press_turns > 0:
+                tried += [record_of(p) for p in press_candidates(clusters[mod.cluster], goal, cfg)]
+            measured = np.array([measure(t) for t in tried]).reshape(len(tried), len(goals))
+            grasps, presses = measured[:n_grasps], measured[n_grasps:]
+            world.restore(snap)
+            b = float(events[i]["cd_to_subgoal_before"])
+            cands = np.concatenate([grasps, presses])
+            befores = [float(chamfer(clusters[mod.cluster], g)) for g in goals]
+            by_weight = [{"weight": float(w), "before_mm": bw * 1000, "recorded_after_mm": rec_after[j + 1] * 1000,
+                          "best_after_mm": float(cands[:, j + 1].min()) * 1000,
+                          "best_grasp_after_mm": float(grasps[:, j + 1].min()) * 1000,
+                          "candidates_closer_pct": 100.0 * float(np.mean(cands[:, j + 1] < bw))}
+                         for j, (w, bw) in enumerate(zip(weights, befores[1:]))]
+            best = float(cands[:, 0].min())
+            rec_after, grasps, presses, cands = rec_after[0], grasps[:, 0], presses[:, 0], cands[:, 0]
+            r = {"trial": str(trial), "step": i, "kind": str(action.get("kind")),
+                 "source": source_of(action.get("chosen_by")), "function": mod.function, "weight": float(mod.weight),
+                 "before_mm": b * 1000, "recorded_after_mm": rec_after * 1000,
+                 "recorded_matches": abs(rec_after - float(events[i]["cd_to_subgoal_after"])) * 1000 <= MATCH_TOL_MM,
+                 "best_after_mm": best * 1000, "best_closer_pct": 100.0 * (1 - best / b),
+                 "best_grasp_after_mm": float(grasps.min()) * 1000,
+                 "best_press_after_mm": float(presses.min()) * 1000 if len(presses) else None,
+                 "candidates_n": len(cands), "candidates_closer_pct": 100.0 * float(np.mean(cands < b)),
+                 "best_action": tried[int(np.argmin(cands))],
+                 "before_recomputed_mm": befores[0] * 1000, "other_weights": by_weight}
+            out.append(r)
+            if on_step:
+                on_step(r)
+        execute(world, recorded(steps[i].action))
+    return sorted(out, key=lambda r: r["step"])
+
+
+def summarize_search(records: list[dict]) -> dict[str, dict]:
+    """By sub-goal function (and "all"): {"n", "recorded_moved_pct", "any_moved_pct" (some candidate
+    closer), "best_closer_median_pct", "candidates_closer_median_pct", "grasp_any_moved_pct",
+    "press_any_moved_pct", "recorded_matches_pct", "other_weights" (the same against the modifications at
+    SearchConfig.weights)}."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(r["function"], []).append(r)
+    if records:
+        groups["all"] = list(records)
+    out = {}
+    for name, rs in groups.items():
+        pct = lambda xs: 100.0 * float(np.mean(xs)) if len(xs) else None  # noqa: E731
+        presses = [r for r in rs if r["best_press_after_mm"] is not None]
+        out[name] = {"n": len(rs),
+                     "recorded_moved_pct": pct([r["recorded_after_mm"] < r["before_mm"] for r in rs]),
+                     "any_moved_pct": pct([r["best_after_mm"] < r["before_mm"] for r in rs]),
+                     "best_closer_median_pct": float(np.median([r["best_closer_pct"] for r in rs])),
+                     "candidates_closer_median_pct": float(np.median([r["candidates_closer_pct"] for r in rs])),
+                     "grasp_any_moved_pct": pct([r["best_grasp_after_mm"] < r["before_mm"] for r in rs]),
+                     "press_any_moved_pct": pct([r["best_press_after_mm"] < r["before_mm"] for r in presses]),
+                     "recorded_matches_pct": pct([r["recorded_matches"] for r in rs]),
+                     "other_weights": _by_weight(rs)}
+    return out
+
+
+def _by_weight(records: list[dict]) -> dict[str, dict]:
+    """The search figures against the same modifications at other weights: {weight: {"n", "recorded_moved_pct",
+    "any_moved_pct", "grasp_any_moved_pct", "best_closer_median_pct"}}."""
+    rows: dict[float, list[dict]] = {}
+    for r in records:
+        for w in r.get("other_weights", []):
+            rows.setdefault(float(w["weight"]), []).append(w)
+    out = {}
+    for w, ws in sorted(rows.items()):
+        out[f"{w:g}"] = {"n": len(ws),
+                         "recorded_moved_pct": 100.0 * float(np.mean([x["recorded_after_mm"] < x["before_mm"] for x in ws])),
+                         "any_moved_pct": 100.0 * float(np.mean([x["best_after_mm"] < x["before_mm"] for x in ws])),
+                         "grasp_any_moved_pct": 100.0 * float(np.mean([x["best_grasp_after_mm"] < x["before_mm"]
+                                                                       for x in ws])),
+                         "best_closer_median_pct": float(np.median([100 * (1 - x["best_after_mm"] / x["before_mm"])
+                                                                    for x in ws]))}
+    return out
+
+
+def search_trials(trials: list[str | Path], out: str | Path, cfg: SearchConfig, progress: bool = True) -> dict:
+    """Search every trial's steps, resumable: each step's record is written to ``out``/search/ as it is
+    made and reused on a rerun with the same config (a different one is an error naming the file).
+    Returns {"config", "records", "summary"} and writes it to ``out``/search.json."""
+    out = Path(out)
+    folder = out / "search"
+    folder.mkdir(parents=True, exist_ok=True)
+    cfg_path = folder / "config.json"
+    want = asdict(cfg)
+    want = {k: list(v) if isinstance(v, tuple) else v for k, v in want.items()}
+    if cfg_path.exists():
+        have = read_json(cfg_path)
+        if have != want:
+            raise InputError("this folder holds a search made with another config; use a new --out",
+                             file=str(cfg_path), value=have)
+    else:
+        write_json(cfg_path, want)
+    records = []
+    from rich.progress import Progress
+
+    with Progress(disable=not progress, transient=True) as bar:
+        task = bar.add_task("searching one action per sub-goal", total=len(trials))
+        for t in trials:
+            resolved = str(Path(t).resolve())
+            name = Path(resolved).name + "-" + hashlib.sha1(resolved.encode()).hexdigest()[:8]
+            path = folder / f"{name}.json"
+            done = {int(r["step"]): r for r in read_json(path)} if path.exists() else {}
+
+            def save(r, _path=path, _done=done):
+                _done[r["step"]] = r
+                write_json(_path, [_done[k] for k in sorted(_done)])
+
+            records += search_trial(t, cfg, done, on_step=save)
+            bar.advance(task)
+    report = {"config": want, "records": records, "summary": summarize_search(records)}
+    write_json(out / "search.json", report)
+    return report
