@@ -42,5 +42,6 @@ mkdir -p "$OUT"
 for part in pipeline rule press; do
     cp "$RUNS/$part/reach.json" "$OUT/reach-$PRESET-$part.json"
     cp "$RUNS/$part/search.json" "$OUT/search-$PRESET-$part.json"
+    cp "$RUNS/$part/reach.md" "$OUT/reach-$PRESET-$part.md"
 done
 echo "reach reports in $OUT"
