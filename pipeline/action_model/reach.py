@@ -112,21 +112,24 @@ def trial_reach(trial: str | Path) -> list[dict]:
     return out
 
 
+def grouped(records: list[dict], key: str) -> dict[str, list[dict]]:
+    """``records`` grouped by their ``key`` value, in first-seen order, then all of them as "all" (none: {})."""
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(r[key], []).append(r)
+    if records:
+        groups["all"] = list(records)
+    return groups
+
+
 def summarize_reach(records: list[dict]) -> dict[str, dict]:
     """Per source (and "all"): {"n", "moved_pct", "closer_median_pct", "by_function": {function: {"n", and
     the median relative change of the extent (%) asked ("asked_axis_pct") and made ("made_axis_pct") along
     the acted-on axis, and made across it ("made_across_pct") and along the third axis ("made_third_pct"),
     where the sub-goal asks no change}}}. Empty for no records."""
-    groups: dict[str, list[dict]] = {}
-    for r in records:
-        groups.setdefault(r["source"], []).append(r)
-    if records:
-        groups["all"] = list(records)
     out = {}
-    for name, rs in groups.items():
-        by_fn: dict[str, list[dict]] = {}
-        for r in rs:
-            by_fn.setdefault(r["function"], []).append(r)
+    for name, rs in grouped(records, "source").items():
+        by_fn = {k: v for k, v in grouped(rs, "function").items() if k != "all"}
         out[name] = {"n": len(rs), "moved_pct": 100.0 * float(np.mean([r["moved"] for r in rs])),
                      "closer_median_pct": float(np.median([r["closer_pct"] for r in rs])),
                      "by_function": {fn: _extent_changes(x) for fn, x in sorted(by_fn.items())}}

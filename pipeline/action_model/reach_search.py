@@ -192,13 +192,10 @@ def summarize_search(records: list[dict]) -> dict[str, dict]:
     closer), "best_closer_median_pct", "candidates_closer_median_pct", "grasp_any_moved_pct",
     "press_any_moved_pct", "recorded_matches_pct", "other_weights" (the same against the modifications at
     SearchConfig.weights)}."""
-    groups: dict[str, list[dict]] = {}
-    for r in records:
-        groups.setdefault(r["function"], []).append(r)
-    if records:
-        groups["all"] = list(records)
+    from .reach import grouped
+
     out = {}
-    for name, rs in groups.items():
+    for name, rs in grouped(records, "function").items():
         pct = lambda xs: 100.0 * float(np.mean(xs)) if len(xs) else None  # noqa: E731
         presses = [r for r in rs if r["best_press_after_mm"] is not None]
         out[name] = {"n": len(rs),
