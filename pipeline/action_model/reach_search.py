@@ -109,21 +109,11 @@ def _distance_after(world, snap, record: dict, previous, goals: list[np.ndarray]
     return [float(chamfer(region, g)) for g in goals]
 
 
-def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None, on_step=None) -> list[dict]:
-    """One record per searched refinement step of ``trial`` (module docstring). ``done``: {step: record}
-    already measured (kept, not re-run); ``on_step(record)`` is called after each new one."""
-    from pipeline.geometry.distances import chamfer
-    from pipeline.geometry.modify import Modification, apply_modification
-    from pipeline.perception.perceive import Perceived
-    from pipeline.runner.stages import make_world
-    from pipeline.runner.trial import config_of_trial
+def _searched_steps(trial: str | Path, cfg: SearchConfig):
+    """(reader, {index: StepRecord}, {step: its refine event}, the steps to search, sorted) of ``trial``; a
+    trial missing a step the replay needs is an error naming its steps folder."""
     from pipeline.trial import TrialReader
-    from pipeline.world.actions import execute, record_of, recorded
-    from pipeline.world.limits import world_limits
 
-    from .reach import source_of
-
-    done = dict(done or {})
     reader = TrialReader(trial)
     steps = {s.index: s for s in reader.steps()}
     events = {int(e["step"]): e for e in reader.events()
@@ -132,7 +122,24 @@ def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None,
     if missing:
         raise InputError(f"the refine events reach step {max(events)}, but the trial has no finished step "
                          f"{missing[0]} to replay", file=str(reader.root / "steps"), field="step", value=missing[0])
-    wanted = sorted(s for s in events if str(steps[s].action.get("kind")) in cfg.kinds)
+    return reader, steps, events, sorted(s for s in events if str(steps[s].action.get("kind")) in cfg.kinds)
+
+
+def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None, on_step=None) -> list[dict]:
+    """One record per searched refinement step of ``trial`` (module docstring). ``done``: {step: record}
+    already measured (kept, not re-run); ``on_step(record)`` is called after each new one."""
+    from pipeline.geometry.distances import chamfer
+    from pipeline.geometry.modify import Modification, apply_modification
+    from pipeline.perception.perceive import Perceived
+    from pipeline.runner.stages import make_world
+    from pipeline.runner.trial import config_of_trial
+    from pipeline.world.actions import execute, record_of, recorded
+    from pipeline.world.limits import world_limits
+
+    from .reach import source_of
+
+    done = dict(done or {})
+    reader, steps, events, wanted = _searched_steps(trial, cfg)
     tcfg = config_of_trial(trial)
     out = [done[s] for s in wanted if s in done]
     todo = [s for s in wanted if s not in done]
@@ -246,23 +253,25 @@ def search_trials(trials: list[str | Path], out: str | Path, cfg: SearchConfig, 
                              file=str(cfg_path), value=have)
     else:
         write_json(cfg_path, want)
-    records = []
     from rich.progress import Progress
 
+    records = []
+    total = sum(len(_searched_steps(t, cfg)[3]) for t in trials)
     with Progress(disable=not progress, transient=True) as bar:
-        task = bar.add_task("searching one action per sub-goal", total=len(trials))
+        task = bar.add_task("searching one action per sub-goal step", total=total)
         for t in trials:
             resolved = str(Path(t).resolve())
             name = Path(resolved).name + "-" + hashlib.sha1(resolved.encode()).hexdigest()[:8]
             path = folder / f"{name}.json"
             done = {int(r["step"]): r for r in read_json(path)} if path.exists() else {}
+            bar.advance(task, len(done))
 
             def save(r, _path=path, _done=done):
                 _done[r["step"]] = r
                 write_json(_path, [_done[k] for k in sorted(_done)])
+                bar.advance(task)
 
             records += search_trial(t, cfg, done, on_step=save)
-            bar.advance(task)
     report = {"config": want, "records": records, "summary": summarize_search(records)}
     write_json(out / "search.json", report)
     return report
