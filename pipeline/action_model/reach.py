@@ -68,12 +68,37 @@ def extents(cloud: np.ndarray, axes: np.ndarray) -> np.ndarray:
     return hi - lo
 
 
+def refine_events(reader) -> dict[int, dict]:
+    """{step: its event} for the refinement actions of a trial (a pipeline.trial.TrialReader) whose
+    ``refine`` event holds both sub-goal distances."""
+    return {int(e["step"]): e for e in reader.events()
+            if e.get("kind") == "refine" and "cd_to_subgoal_after" in e and "cd_to_subgoal_before" in e}
+
+
+def step_subgoal(steps: dict, step: int):
+    """What refinement step ``step`` of a trial's finished ``steps`` ({index: StepRecord}) aimed at:
+    (its Modification, the clusters (K, P, 3) float64 it was decided on (the step before's clusters.npz),
+    the sub-goal cluster (P, 3), that clusters.npz's arrays). A step without its modification or a step
+    before without clusters.npz is an error naming the file."""
+    from pipeline.geometry.modify import Modification, apply_modification
+
+    action = steps[step].action
+    before = steps[step - 1].clusters()
+    if before is None:
+        raise InputError(f"the step before step {step} has no clusters.npz", file=str(steps[step - 1].path))
+    if "modification" not in action:
+        raise InputError("a refinement step's action.json has no modification",
+                         file=str(steps[step].path / "action.json"), field="modification")
+    mod = Modification.from_dict(action["modification"])
+    clusters = np.asarray(before["clusters"], np.float64)
+    return mod, clusters, apply_modification(clusters, mod)[mod.cluster], before
+
+
 def trial_reach(trial: str | Path) -> list[dict]:
     """One record per refinement action of ``trial`` whose event has both distances: {"step", "kind",
     "source", "function", "weight", "before_mm", "after_mm", "moved", "closer_pct", and the extents (mm)
     "extent_before_mm", "extent_goal_mm", "extent_after_mm" along modification_axes}. A trial directory
     without the steps the events name is an error naming the file."""
-    from pipeline.geometry.modify import Modification, apply_modification
     from pipeline.perception.perceive import Perceived
     from pipeline.runner.stages import cluster_now
     from pipeline.trial import TrialReader
@@ -81,23 +106,15 @@ def trial_reach(trial: str | Path) -> list[dict]:
     reader = TrialReader(trial)
     steps = {s.index: s for s in reader.steps()}
     out = []
-    for e in reader.events():
-        if e.get("kind") != "refine" or "cd_to_subgoal_after" not in e or "cd_to_subgoal_before" not in e:
-            continue
-        step = int(e["step"])
+    for step, e in refine_events(reader).items():
         if step not in steps or step - 1 not in steps:
             raise InputError(f"the refine event names step {step}, but the trial has no finished steps "
                              f"{step - 1} and {step}", file=str(reader.root / "events.jsonl"), field="step", value=step)
         action = steps[step].action
-        before_z, after_z = steps[step - 1].clusters(), steps[step].clusters()
-        if before_z is None or after_z is None:
-            raise InputError(f"step {step} or the one before has no clusters.npz", file=str(steps[step].path))
-        if "modification" not in action:
-            raise InputError("a refinement step's action.json has no modification",
-                             file=str(steps[step].path / "action.json"), field="modification")
-        mod = Modification.from_dict(action["modification"])
-        clusters = np.asarray(before_z["clusters"], np.float64)
-        goal = apply_modification(clusters, mod)[mod.cluster]
+        mod, clusters, goal, _ = step_subgoal(steps, step)
+        after_z = steps[step].clusters()
+        if after_z is None:
+            raise InputError(f"step {step} has no clusters.npz", file=str(steps[step].path))
         perceived = Perceived.from_npz_dict(after_z)
         after = np.asarray(perceived.clusters, np.float64)[cluster_now(perceived, mod.cluster)]
         axes = modification_axes(mod)

@@ -36,9 +36,7 @@ from pipeline.common.io import read_json, write_json
 SEARCH_TURNS = 8  # closing directions: every 22.5 degrees
 D_FRACTIONS = (0.4, 0.6, 0.8, 0.95)  # fingertip distance / the cluster's extent along the closing axis
 PRESS_TURNS = 4  # pad rotations: every 45 degrees
-PRESS_DEPTHS = (-0.002, 0.0, 0.002)  # m about the sub-goal's top (TOP_QUANTILE of its z)
-TOP_QUANTILE = 0.95
-EXTENT_QUANTILES = (0.02, 0.98)
+PRESS_DEPTHS = (-0.002, 0.0, 0.002)  # m about the sub-goal's top (the press rule's: its z's TOP_QUANTILE)
 MATCH_TOL_MM = 1e-3  # the recorded action's replayed distance must equal the logged one to this
 
 
@@ -58,8 +56,9 @@ class SearchConfig:
 
 def grasp_candidates(cluster: np.ndarray, limits: dict, cfg: SearchConfig) -> list:
     """Grasps (pipeline.world.base.Grasp) at the centroid of ``cluster`` (P, 3) m: cfg.turns closing
-    directions x cfg.d_fractions of its extent along each x two heights (its centroid's, and the lowest
-    grasp), kept inside ACTION_BOUNDS and the world's limits."""
+    directions x cfg.d_fractions of its width along each (grasp_rule.cluster_width) x two heights (its
+    centroid's, and the lowest grasp), kept inside ACTION_BOUNDS and the world's limits."""
+    from pipeline.subgoal.grasp_rule import cluster_width
     from pipeline.world.base import ACTION_BOUNDS, ACTION_KEYS, Grasp, wrap_rz
     from pipeline.world.limits import clamp_grasp
 
@@ -70,11 +69,10 @@ def grasp_candidates(cluster: np.ndarray, limits: dict, cfg: SearchConfig) -> li
     out = []
     for k in range(int(cfg.turns)):
         rz = wrap_rz(math.pi * k / int(cfg.turns))
-        axis = np.array([math.cos(rz), math.sin(rz)])
-        lo, hi = np.quantile(c[:, :2] @ axis, EXTENT_QUANTILES)
+        width = cluster_width(c, np.array([math.cos(rz), math.sin(rz)]))
         for f in cfg.d_fractions:
             for z in heights:
-                want = (float(centre[0]), float(centre[1]), z, rz, float(f) * float(hi - lo))
+                want = (float(centre[0]), float(centre[1]), z, rz, float(f) * width)
                 g = Grasp(*(float(np.clip(v, *ACTION_BOUNDS[k])) for k, v in zip(ACTION_KEYS, want)))
                 out.append(clamp_grasp(g, limits)[0])
     return out
@@ -83,6 +81,7 @@ def grasp_candidates(cluster: np.ndarray, limits: dict, cfg: SearchConfig) -> li
 def press_candidates(cluster: np.ndarray, goal: np.ndarray, cfg: SearchConfig) -> list:
     """Presses (pipeline.world.base.Press) at the centroid of ``cluster`` (P, 3) m: cfg.press_turns pad
     rotations x cfg.press_depths about the top of ``goal`` (its sub-goal cluster), inside PRESS_BOUNDS."""
+    from pipeline.subgoal.press_rule import TOP_QUANTILE
     from pipeline.world.base import PRESS_BOUNDS, Press, wrap_rz
 
     centre = np.asarray(cluster, np.float64).mean(0)
@@ -114,10 +113,11 @@ def _searched_steps(trial: str | Path, cfg: SearchConfig):
     trial missing a step the replay needs is an error naming its steps folder."""
     from pipeline.trial import TrialReader
 
+    from .reach import refine_events
+
     reader = TrialReader(trial)
     steps = {s.index: s for s in reader.steps()}
-    events = {int(e["step"]): e for e in reader.events()
-              if e.get("kind") == "refine" and "cd_to_subgoal_after" in e and "cd_to_subgoal_before" in e}
+    events = refine_events(reader)
     missing = sorted(set(range(max(events) + 1)) - set(steps)) if events else []
     if missing:
         raise InputError(f"the refine events reach step {max(events)}, but the trial has no finished step "
@@ -129,14 +129,14 @@ def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None,
     """One record per searched refinement step of ``trial`` (module docstring). ``done``: {step: record}
     already measured (kept, not re-run); ``on_step(record)`` is called after each new one."""
     from pipeline.geometry.distances import chamfer
-    from pipeline.geometry.modify import Modification, apply_modification
+    from pipeline.geometry.modify import apply_modification
     from pipeline.perception.perceive import Perceived
     from pipeline.runner.stages import make_world
     from pipeline.runner.trial import config_of_trial
     from pipeline.world.actions import execute, record_of, recorded
     from pipeline.world.limits import world_limits
 
-    from .reach import source_of
+    from .reach import source_of, step_subgoal
 
     done = dict(done or {})
     reader, steps, events, wanted = _searched_steps(trial, cfg)
@@ -150,10 +150,7 @@ def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None,
     for i in range(max(todo) + 1):
         if i in todo:
             action = steps[i].action
-            mod = Modification.from_dict(action["modification"])
-            before = steps[i - 1].clusters()
-            clusters = np.asarray(before["clusters"], np.float64)
-            goal = apply_modification(clusters, mod)[mod.cluster]
+            mod, clusters, goal, before = step_subgoal(steps, i)
             weights = [w for w in cfg.weights if w != mod.weight]
             goals = [goal] + [apply_modification(clusters, replace(mod, weight=float(w)))[mod.cluster] for w in weights]
             previous = Perceived.from_npz_dict(before)

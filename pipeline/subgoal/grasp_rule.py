@@ -30,7 +30,7 @@ EXTENT_QUANTILES = (0.02, 0.98)  # a cluster's width: the span between these qua
 MIN_SQUEEZE = 0.7  # thin and shorten: fingertips close to no less than this share of the cluster's width
 
 
-def _extent(points: np.ndarray, axis: np.ndarray) -> float:
+def cluster_width(points: np.ndarray, axis: np.ndarray) -> float:
     """The points' (P, 3) horizontal extent along ``axis``: the span of their EXTENT_QUANTILES (the full
     span follows the capture's outliers: a settled ball 14.4 mm wide spans 15.1-16.5 mm in its perceived
     256-point cluster at `default`, and 14.1-15.1 mm between these quantiles)."""
@@ -54,20 +54,20 @@ def grasp_for(mod: Modification, state: np.ndarray, goal: np.ndarray, z_min: flo
     u = d_vec[:2] / horizontal if horizontal > 1e-6 else None
     if mod.function == "thin" and u is not None:
         axis = np.array([-u[1], u[0]])
-        width = max(_extent(goal, axis), MIN_SQUEEZE * _extent(s, axis))
+        width = max(cluster_width(goal, axis), MIN_SQUEEZE * cluster_width(s, axis))
     elif mod.function == "shorten" and u is not None:
         axis = u
-        width = max(_extent(goal, axis), MIN_SQUEEZE * _extent(s, axis))
+        width = max(cluster_width(goal, axis), MIN_SQUEEZE * cluster_width(s, axis))
     elif mod.function == "lengthen" and u is not None:
         axis = np.array([-u[1], u[0]])
-        width = _extent(s, axis) / (1.0 + GROW * float(mod.weight))
+        width = cluster_width(s, axis) / (1.0 + GROW * float(mod.weight))
     elif mod.function == "lengthen":
         axis = _narrow_axis(s)
         axis = np.array([-axis[1], axis[0]])
-        width = _extent(s, axis) / math.sqrt(1.0 + GROW * float(mod.weight))
+        width = cluster_width(s, axis) / math.sqrt(1.0 + GROW * float(mod.weight))
     else:
         axis = _narrow_axis(s)
-        width = 0.9 * _extent(s, axis)
+        width = 0.9 * cluster_width(s, axis)
     lo = {k: b[0] for k, b in ACTION_BOUNDS.items()}
     hi = {k: b[1] for k, b in ACTION_BOUNDS.items()}
     c = s.mean(0)
