@@ -54,6 +54,14 @@ for subgoal in modification grasp; do
 done
 
 sculpt train changes --data "$DATA" --out "$OUT/changes" --set floor_episodes=8 | tail -n 1 > /dev/null
+# the reference on the whole clay (identifiability-KIND.json) and on what the Cluster representation sees (the
+# selected cluster and its re-perceived region after; the same clay region after), each with the Table 1 ratio
+# it would support with the table's learned x, y, z
 for kind in grasp small large; do
-  sculpt train identifiability --data "$DATA" --split test --kind "$kind" | tail -n 1 > "$OUT/identifiability-$kind.json"
+  sculpt train identifiability --data "$DATA" --split test --kind "$kind" --results "$OUT/results.json" \
+    | tail -n 1 > "$OUT/identifiability-$kind.json"
+  for view in cluster region; do
+    sculpt train identifiability --data "$DATA" --split test --kind "$kind" --view "$view" \
+      --results "$OUT/results.json" | tail -n 1 > "$OUT/identifiability-$view-$kind.json"
+  done
 done

@@ -42,6 +42,16 @@ def reach_markdown(report: dict) -> str:
                          f"({_f(s['grasp_any_moved_pct'])}% / {_f(s['press_any_moved_pct'])}%) | "
                          f"{_f(s['best_closer_median_pct'])}% | {_f(s['candidates_closer_median_pct'])}% | "
                          f"{_f(s['recorded_matches_pct'])}% |")
+        with_sources = {fn: s["sources"] for fn, s in search.items() if s.get("sources")}
+        if with_sources:
+            lines += ["", "## Policies from the same states (search sources)", "",
+                      "Each source's action for the step's sub-goal from the replayed state (recorded: the trial's "
+                      "own; model PATH: a checkpoint; the rules; random: Table 1's Random), measured as the trial's "
+                      "action was (moved: closer to the sub-goal than before; closer: median relative fall).", "",
+                      "| sub-goal | source | n | moved | closer (median) |", "| --- | --- | --- | --- | --- |"]
+            for fn, srcs in with_sources.items():
+                for name, x in srcs.items():
+                    lines.append(f"| {fn} | {name} | {x['n']} | {_f(x['moved_pct'])}% | {_f(x['closer_median_pct'])}% |")
         lines += ["", "The same candidates against the step's modification at other weights:", "",
                   "| sub-goal | weight | n | recorded moved | any moved | best closer (median) |",
                   "| --- | --- | --- | --- | --- | --- |"]

@@ -14,8 +14,15 @@ against its sub-goal exactly as the pipeline measured it. The recorded action is
 first, and must reproduce the distance the trial logged (``recorded_matches``): the check that the replay
 is the trial's.
 
+Beside the grid, *sources* (``SearchConfig.models``, ``rules``, ``random``): what a policy would do from the
+same state for the same sub-goal, measured the same way. A model checkpoint acts at the steps of its
+primitive (a press model at presses, a grasp model at grasps); the rules are the pipeline's grasp and press
+rules (pipeline.subgoal); Random is Table 1's (uniform over the action box, seeded by the trial's seed and
+the step). So the packaged model, another checkpoint, the rules and Random meet on the reasoner's own
+sub-goals from the pipeline's own states, without the effect model's choice among them.
+
 Per step: the recorded action's distance after, the best candidate's (grasps and presses apart; the best
-one's record as ``best_action``), and the
+one's record as ``best_action``; None with the grid off: ``turns`` and ``press_turns`` 0), each source's, and the
 share of candidates that brought the cluster closer; and the same against the step's modification at other
 weights (``SearchConfig.weights``: the same candidates measured against smaller requests of the same kind). "No candidate closer" on most of a kind of sub-goal
 says the sub-goals, not the model, are out of one action's reach.
@@ -52,6 +59,13 @@ class SearchConfig:
     # the same modification at these weights is measured too (the same candidates, other sub-goals): would
     # a smaller request of the same kind be within one action's reach?
     weights: tuple[float, ...] = (0.1, 0.25, 0.5)
+    models: tuple[str, ...] = ()  # action checkpoints whose action is tried too (each at its primitive's steps)
+    rules: bool = False  # the pipeline's grasp rule (grasp steps) and press rule (press steps) tried too
+    random: int = 0  # this many uniform random actions of the step's kind (Table 1's Random) tried too
+
+
+def _defaults_json() -> dict:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(SearchConfig()).items()}
 
 
 def grasp_candidates(cluster: np.ndarray, limits: dict, cfg: SearchConfig) -> list:
@@ -92,6 +106,58 @@ def press_candidates(cluster: np.ndarray, goal: np.ndarray, cfg: SearchConfig) -
             for k in range(int(cfg.press_turns)) for dz in cfg.press_depths]
 
 
+class Sources:
+    """The policies ``SearchConfig`` names, loaded once: ``actions(...)`` gives each one's action for a step."""
+
+    def __init__(self, cfg: SearchConfig):
+        from .policy import GraspPredictor, PressPredictor, checkpoint_primitive
+
+        self.cfg = cfg
+        self.models = []  # (name, primitive, predictor)
+        for path in cfg.models:
+            primitive = checkpoint_primitive(path)
+            make = PressPredictor if primitive == "press" else GraspPredictor
+            self.models.append((f"model {path}", primitive, make.from_checkpoint(path)))
+
+    def actions(self, kind: str, mod, clusters: np.ndarray, clay: np.ndarray, limits: dict,
+                seed: int, step: int) -> list[tuple[str, object]]:
+        """(name, Grasp or Press) of every source for one step of ``kind`` ('grasp' or 'press'): the sub-goal
+        ``mod`` of ``clusters`` (K, P, 3) m, the perceived ``clay`` (M, 3) m, the world's ``limits``."""
+        from pipeline.common.seeding import make_rng
+        from pipeline.geometry.modify import apply_modification
+        from pipeline.world.base import Grasp
+        from pipeline.world.limits import clamp_grasp
+
+        from .evaluate import press_from_normalized
+
+        goal = apply_modification(clusters, mod)
+        c = int(mod.cluster)
+        out = []
+        for name, primitive, predictor in self.models:
+            if primitive != kind:
+                continue
+            if kind == "press":
+                out.append((name, predictor.predict_press(clusters, goal, c)))
+            else:
+                out.append((name, clamp_grasp(predictor.predict_grasp(clusters, goal, c), limits)[0]))
+        if self.cfg.rules:
+            if kind == "press":
+                from pipeline.subgoal.press_rule import press_for_flatten
+
+                out.append(("press rule", press_for_flatten(clusters, goal, c, clay=clay)))
+            else:
+                from pipeline.subgoal.grasp_rule import grasp_for
+
+                out.append(("grasp rule", clamp_grasp(grasp_for(mod, clusters[c], goal[c],
+                                                                limits.get("z_min") or 0.0), limits)[0]))
+        rng = make_rng(seed, "reach-search-random", step)
+        for _ in range(int(self.cfg.random)):
+            a = rng.uniform(-1.0, 1.0, size=5)
+            out.append(("random", press_from_normalized(a)[0] if kind == "press"
+                        else clamp_grasp(Grasp.from_normalized(a), limits)[0]))
+        return out
+
+
 def _distance_after(world, snap, record: dict, previous, goals: list[np.ndarray], cluster: int,
                     seed: int) -> list[float]:
     """Restore ``snap``, execute ``record``, perceive as the trial did, and return the CD (m) of the
@@ -125,9 +191,11 @@ def _searched_steps(trial: str | Path, cfg: SearchConfig):
     return reader, steps, events, sorted(s for s in events if str(steps[s].action.get("kind")) in cfg.kinds)
 
 
-def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None, on_step=None) -> list[dict]:
+def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None, on_step=None,
+                 sources: Sources | None = None) -> list[dict]:
     """One record per searched refinement step of ``trial`` (module docstring). ``done``: {step: record}
-    already measured (kept, not re-run); ``on_step(record)`` is called after each new one."""
+    already measured (kept, not re-run); ``on_step(record)`` is called after each new one; ``sources``: the
+    loaded policies of ``cfg`` (made here when not given)."""
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.modify import apply_modification
     from pipeline.perception.perceive import Perceived
@@ -147,6 +215,8 @@ def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None,
         return sorted(out, key=lambda r: r["step"])
     world = make_world(tcfg)
     limits = world_limits(world)
+    if sources is None:
+        sources = Sources(cfg)
     for i in range(max(todo) + 1):
         if i in todo:
             action = steps[i].action
@@ -163,27 +233,33 @@ def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None,
                 tried += [record_of(p) for p in press_candidates(clusters[mod.cluster], goal, cfg)]
             measured = np.array([measure(t) for t in tried]).reshape(len(tried), len(goals))
             grasps, presses = measured[:n_grasps], measured[n_grasps:]
+            kind = str(action.get("kind"))
+            named = sources.actions(kind, mod, clusters, previous.clay, limits, tcfg.seed, i)
+            by_source = [(name, record_of(a), measure(record_of(a))[0]) for name, a in named]
             world.restore(snap)
             b = float(events[i]["cd_to_subgoal_before"])
             cands = np.concatenate([grasps, presses])
             befores = [float(chamfer(clusters[mod.cluster], g)) for g in goals]
+            mm = lambda v: float(v) * 1000 if v is not None else None  # noqa: E731
+            least = lambda a, j=0: float(a[:, j].min()) if len(a) else None  # noqa: E731
             by_weight = [{"weight": float(w), "before_mm": bw * 1000, "recorded_after_mm": rec_after[j + 1] * 1000,
-                          "best_after_mm": float(cands[:, j + 1].min()) * 1000,
-                          "best_grasp_after_mm": float(grasps[:, j + 1].min()) * 1000,
-                          "candidates_closer_pct": 100.0 * float(np.mean(cands[:, j + 1] < bw))}
+                          "best_after_mm": mm(least(cands, j + 1)), "best_grasp_after_mm": mm(least(grasps, j + 1)),
+                          "candidates_closer_pct": 100.0 * float(np.mean(cands[:, j + 1] < bw)) if len(cands) else None}
                          for j, (w, bw) in enumerate(zip(weights, befores[1:]))]
-            best = float(cands[:, 0].min())
-            rec_after, grasps, presses, cands = rec_after[0], grasps[:, 0], presses[:, 0], cands[:, 0]
-            r = {"trial": str(trial), "step": i, "kind": str(action.get("kind")),
+            best = least(cands)
+            rec_after = rec_after[0]
+            r = {"trial": str(trial), "step": i, "kind": kind,
                  "source": source_of(action.get("chosen_by")), "function": mod.function, "weight": float(mod.weight),
                  "before_mm": b * 1000, "recorded_after_mm": rec_after * 1000,
                  "recorded_matches": abs(rec_after - float(events[i]["cd_to_subgoal_after"])) * 1000 <= MATCH_TOL_MM,
-                 "best_after_mm": best * 1000, "best_closer_pct": 100.0 * (1 - best / b),
-                 "best_grasp_after_mm": float(grasps.min()) * 1000,
-                 "best_press_after_mm": float(presses.min()) * 1000 if len(presses) else None,
-                 "candidates_n": len(cands), "candidates_closer_pct": 100.0 * float(np.mean(cands < b)),
-                 "best_action": tried[int(np.argmin(cands))],
-                 "before_recomputed_mm": befores[0] * 1000, "other_weights": by_weight}
+                 "best_after_mm": mm(best), "best_closer_pct": 100.0 * (1 - best / b) if best is not None else None,
+                 "best_grasp_after_mm": mm(least(grasps)), "best_press_after_mm": mm(least(presses)),
+                 "candidates_n": len(cands),
+                 "candidates_closer_pct": 100.0 * float(np.mean(cands[:, 0] < b)) if len(cands) else None,
+                 "best_action": tried[int(np.argmin(cands[:, 0]))] if len(cands) else None,
+                 "before_recomputed_mm": befores[0] * 1000, "other_weights": by_weight,
+                 "sources": [{"name": n, "action": a, "after_mm": d * 1000, "closer_pct": 100.0 * (1 - d / b)}
+                             for n, a, d in by_source]}
             out.append(r)
             if on_step:
                 on_step(r)
@@ -198,20 +274,37 @@ def summarize_search(records: list[dict]) -> dict[str, dict]:
     SearchConfig.weights)}."""
     from .reach import grouped
 
+    pct = lambda xs: 100.0 * float(np.mean(xs)) if len(xs) else None  # noqa: E731
+    med = lambda xs: float(np.median(xs)) if len(xs) else None  # noqa: E731
     out = {}
     for name, rs in grouped(records, "function").items():
-        pct = lambda xs: 100.0 * float(np.mean(xs)) if len(xs) else None  # noqa: E731
-        presses = [r for r in rs if r["best_press_after_mm"] is not None]
+        searched = [r for r in rs if r.get("best_after_mm") is not None]  # the grid was on
+        grasps = [r for r in searched if r["best_grasp_after_mm"] is not None]
+        presses = [r for r in searched if r["best_press_after_mm"] is not None]
         out[name] = {"n": len(rs),
                      "recorded_moved_pct": pct([r["recorded_after_mm"] < r["before_mm"] for r in rs]),
-                     "any_moved_pct": pct([r["best_after_mm"] < r["before_mm"] for r in rs]),
-                     "best_closer_median_pct": float(np.median([r["best_closer_pct"] for r in rs])),
-                     "candidates_closer_median_pct": float(np.median([r["candidates_closer_pct"] for r in rs])),
-                     "grasp_any_moved_pct": pct([r["best_grasp_after_mm"] < r["before_mm"] for r in rs]),
+                     "any_moved_pct": pct([r["best_after_mm"] < r["before_mm"] for r in searched]),
+                     "best_closer_median_pct": med([r["best_closer_pct"] for r in searched]),
+                     "candidates_closer_median_pct": med([r["candidates_closer_pct"] for r in searched]),
+                     "grasp_any_moved_pct": pct([r["best_grasp_after_mm"] < r["before_mm"] for r in grasps]),
                      "press_any_moved_pct": pct([r["best_press_after_mm"] < r["before_mm"] for r in presses]),
                      "recorded_matches_pct": pct([r["recorded_matches"] for r in rs]),
-                     "other_weights": _by_weight(rs)}
+                     "other_weights": _by_weight(searched)}
+        if any(r.get("sources") for r in rs):
+            out[name]["sources"] = summarize_sources(rs)
     return out
+
+
+def summarize_sources(records: list[dict]) -> dict[str, dict]:
+    """Each source's actions over search records (their ``sources``), beside the trials' own: {name: {"n",
+    "moved_pct", "closer_median_pct"}}, the trials' recorded actions as "recorded"."""
+    rows: dict[str, list[float]] = {"recorded": [100.0 * (1 - r["recorded_after_mm"] / r["before_mm"])
+                                                 for r in records]}
+    for r in records:
+        for src in r.get("sources", []):
+            rows.setdefault(src["name"], []).append(float(src["closer_pct"]))
+    return {name: {"n": len(v), "moved_pct": 100.0 * float(np.mean(np.array(v) > 0)),
+                   "closer_median_pct": float(np.median(v))} for name, v in rows.items()}
 
 
 def _by_weight(records: list[dict]) -> dict[str, dict]:
@@ -220,13 +313,16 @@ def _by_weight(records: list[dict]) -> dict[str, dict]:
     rows: dict[float, list[dict]] = {}
     for r in records:
         for w in r.get("other_weights", []):
+            if w.get("best_after_mm") is None:
+                continue
             rows.setdefault(float(w["weight"]), []).append(w)
     out = {}
     for w, ws in sorted(rows.items()):
         out[f"{w:g}"] = {"n": len(ws),
                          "recorded_moved_pct": 100.0 * float(np.mean([x["recorded_after_mm"] < x["before_mm"] for x in ws])),
                          "any_moved_pct": 100.0 * float(np.mean([x["best_after_mm"] < x["before_mm"] for x in ws])),
-                         "grasp_any_moved_pct": 100.0 * float(np.mean([x["best_grasp_after_mm"] < x["before_mm"]
+                         "grasp_any_moved_pct": 100.0 * float(np.mean([x["best_grasp_after_mm"] is not None
+                                                                       and x["best_grasp_after_mm"] < x["before_mm"]
                                                                        for x in ws])),
                          "best_closer_median_pct": float(np.median([100 * (1 - x["best_after_mm"] / x["before_mm"])
                                                                     for x in ws]))}
@@ -245,7 +341,8 @@ def search_trials(trials: list[str | Path], out: str | Path, cfg: SearchConfig, 
     want = {k: list(v) if isinstance(v, tuple) else v for k, v in want.items()}
     if cfg_path.exists():
         have = read_json(cfg_path)
-        if have != want:
+        # a folder from before a config field existed was made with that field's default
+        if not isinstance(have, dict) or {**_defaults_json(), **have} != want:
             raise InputError("this folder holds a search made with another config; use a new --out",
                              file=str(cfg_path), value=have)
     else:
@@ -253,6 +350,7 @@ def search_trials(trials: list[str | Path], out: str | Path, cfg: SearchConfig, 
     from rich.progress import Progress
 
     records = []
+    sources = Sources(cfg)
     total = sum(len(_searched_steps(t, cfg)[3]) for t in trials)
     with Progress(disable=not progress, transient=True) as bar:
         task = bar.add_task("searching one action per sub-goal step", total=total)
@@ -268,7 +366,7 @@ def search_trials(trials: list[str | Path], out: str | Path, cfg: SearchConfig, 
                 write_json(_path, [_done[k] for k in sorted(_done)])
                 bar.advance(task)
 
-            records += search_trial(t, cfg, done, on_step=save)
+            records += search_trial(t, cfg, done, on_step=save, sources=sources)
     report = {"config": want, "records": records, "summary": summarize_search(records)}
     write_json(out / "search.json", report)
     return report

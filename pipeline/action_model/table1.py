@@ -332,7 +332,11 @@ def _check_same_training(work: Path, cfg: Table1Config) -> None:
         write_json(path, now)
         return
     old = read_json(path)
-    changed = changed_fields({k: old.get(k) for k in TRAINING_KEYS}, now)
+    old = {k: old.get(k) for k in TRAINING_KEYS}
+    for k in ("pretrain", "actions"):  # a field the record predates counts as its default
+        if isinstance(old[k], dict):
+            old[k] = {**json_form(to_dict(type(getattr(cfg, k))())), **old[k]}
+    changed = changed_fields(old, now)
     if changed:
         k = changed[0]
         raise InputError(f"the work folder's rows were trained with {k}={dotted_get(old, k)!r}, this run asks for "

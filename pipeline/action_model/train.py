@@ -74,6 +74,9 @@ class ActionConfig:
     # the primitive the model predicts: trained on that primitive's tuples only (grasp: large and small
     # grasps; press: presses, in the 5D layout with d the closed width); 'all' trains on every tuple
     primitive: str = "grasp"
+    # the press tuples' goals: the clay each press made ('observed', the paper's), or the paper's flatten of the
+    # selected cluster at the weight that lowers it as far (relabel.py: the form of goal the pipeline gives)
+    goals: str = "observed"
 
 
 def debug_config(cfg):
@@ -96,6 +99,7 @@ def dataset_inputs(ds, representation: str, n_points: int, cache_dir: str | Path
 
     h = hashlib.sha256(np.asarray(ds.episode).tobytes() + np.asarray(ds.selected).tobytes()
                        + np.asarray(ds.actions).tobytes() + np.asarray(ds.state_clusters[:, :, :4]).tobytes()
+                       + np.asarray(ds.next_clusters[:, :, :4]).tobytes()  # goals relabeled (relabel.py) differ
                        ).hexdigest()[:16]
     key = f"{representation}-{n_points}-{len(ds)}-{h}"
     if key in _INPUT_MEMO:
@@ -145,7 +149,7 @@ class _Run:
             raise InputError("run folder already holds a run; pass --resume to continue it or use a new --out",
                              file=str(self.out))
         if self.last.exists():
-            _check_resumable(self.out / "config.json", to_dict(cfg))
+            _check_resumable(self.out / "config.json", to_dict(cfg), defaults=to_dict(type(cfg)()))
         self.out.mkdir(parents=True, exist_ok=True)
         write_json(self.out / "config.json", {"kind": kind, "config": to_dict(cfg)})
 
@@ -153,12 +157,13 @@ class _Run:
 RESUME_MAY_CHANGE = ("epochs",)  # a resumed run may be trained for longer; anything else is another run
 
 
-def _check_resumable(path: Path, new: dict) -> None:
+def _check_resumable(path: Path, new: dict, defaults: dict | None = None) -> None:
     """Refuse to resume a run folder whose recorded config differs from ``new`` in a field other than
-    RESUME_MAY_CHANGE (resuming would mix two runs' training)."""
+    RESUME_MAY_CHANGE (resuming would mix two runs' training); a field the record lacks (it predates the
+    field) counts as its value in ``defaults``."""
     if not path.exists():
         return
-    old = read_json(path).get("config", {})
+    old = {**(defaults or {}), **read_json(path).get("config", {})}
     changed = changed_fields(old, new, ignore=RESUME_MAY_CHANGE)
     if changed:
         k = changed[0]
@@ -398,6 +403,13 @@ def train_actions(cfg: ActionConfig, out: str | Path, *, resume: bool = False, d
     check_representation(cfg.representation)
     ds = data if data is not None else _load_grasp_dataset(cfg.data)
     ds = ds.of_primitive(cfg.primitive)
+    if cfg.goals != "observed":
+        from .relabel import GOALS, as_flatten_subgoals
+
+        if cfg.goals not in GOALS:
+            raise InputError(f"unknown goals '{cfg.goals}'. Available: {', '.join(GOALS)}", field="goals",
+                             value=cfg.goals)
+        ds = as_flatten_subgoals(ds)  # the press tuples' goals (a grasp set has none to relabel)
     if not len(ds.part("train")):
         raise InputError(f"the dataset has no {cfg.primitive} tuples in its train split", file=cfg.data or None,
                          field="primitive", value=cfg.primitive)

@@ -94,6 +94,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("--every", type=int, default=1, help="assess every N-th tuple (default 1: all)")
     i.add_argument("--kind", choices=("grasp", "large", "small"), default="grasp",
                    help="which grasps: every grasp (default; presses are not grasps), or only the large or small ones")
+    i.add_argument("--view", choices=("clay", "cluster", "region"), default="clay",
+                   help="what the estimates read: the whole clay (default), the selected cluster and its "
+                        "re-perceived region (the Cluster representation's clouds), or the same clay region after")
+    i.add_argument("--results", default=None, help="a Table 1 results.json: adds the ratio to Random's test MSE the "
+                                                   "reference would support with that table's learned x, y, z")
+    i.add_argument("--representation", choices=REPRESENTATION_CHOICES, default="cluster",
+                   help="whose DM frozen x, y, z MSEs --results lends (default cluster)")
     i.set_defaults(func=_identifiability)
 
     ch = tsub.add_parser("changes", help="how much a dataset's steps change the clay beside how much sub-goals "
@@ -190,11 +197,20 @@ def _evaluate(args) -> int:
     from pipeline.action_model.train import dataset_inputs
 
     _torch(args)
+    from pipeline.action_model.checkpoint import read_checkpoint
+
     pol = DirectPolicy.from_checkpoint(args.checkpoint)
     primitive = checkpoint_primitive(args.checkpoint)
     ds = load_dataset(args.data).of_primitive(primitive)
+    # measured on the form of goal the model was trained for (a relabeled press model: the flatten sub-goals)
+    goals = str((read_checkpoint(args.checkpoint).get("config") or {}).get("goals", "observed"))
+    if goals != "observed":
+        from pipeline.action_model.relabel import as_flatten_subgoals
+
+        ds = as_flatten_subgoals(ds)
     dims = PRESS_DIMS if primitive == "press" else len(ACTION_KEYS)
-    out = {"checkpoint": args.checkpoint, "representation": pol.representation, "primitive": primitive}
+    out = {"checkpoint": args.checkpoint, "representation": pol.representation, "primitive": primitive,
+           "goals": goals}
     for split in ("train", "val", "test"):
         part = ds.part(split)
         s, g = dataset_inputs(part, pol.representation, pol.model.cfg.n_points)
@@ -273,9 +289,36 @@ def _identifiability(args) -> int:
     if not len(ds):
         raise InputError(f"the dataset has no {args.kind} tuples in split '{args.split}'", file=args.data,
                          field="split", value=args.split)
-    print(json.dumps({"data": args.data, "split": args.split, "kind": args.kind,
-                      **asdict(assess(ds, every=args.every))}))
+    ref = assess(ds, every=args.every, view=args.view)
+    out = {"data": args.data, "split": args.split, "kind": args.kind, **asdict(ref)}
+    if args.results:
+        out.update(_reachable_from_results(args.results, args.representation, ref))
+    print(json.dumps(out))
     return 0
+
+
+def _reachable_from_results(path: str, representation: str, ref) -> dict:
+    """The reachable ratio (identifiability.reachable_ratio) with a Table 1 results.json's Random test MSE and
+    its ``representation`` DM frozen grasp rows' x, y, z test MSEs (means over seeds)."""
+    import numpy as np
+
+    from pipeline.action_model.identifiability import reachable_ratio
+    from pipeline.common.errors import InputError
+    from pipeline.common.io import read_json
+
+    data = read_json(path)
+    rows = data.get("mse") if isinstance(data, dict) else None
+    if not isinstance(rows, list):
+        raise InputError("a Table 1 results.json holds its rows under 'mse'", file=path, field="mse")
+    random = [r["test_mse"] for r in rows if r.get("model") == "random"]
+    frozen = [r["test_mse_dims"][:3] for r in rows
+              if r.get("model") == "frozen" and r.get("representation") == representation]
+    if not random or not frozen:
+        raise InputError(f"no Random or {representation} DM frozen grasp row", file=path, field="mse",
+                         value=representation)
+    xyz = tuple(float(v) for v in np.mean(frozen, axis=0))
+    return {"results": path, "representation": representation, "random_test_mse": float(np.mean(random)),
+            "learned_xyz_mse": list(xyz), "reachable_ratio": reachable_ratio(float(np.mean(random)), xyz, ref)}
 
 
 def _models(args) -> int:

@@ -5,8 +5,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
-from pipeline.action_model.identifiability import assess, rz_by_width_loss, wrapped_rz_error
+from pipeline.action_model.identifiability import (
+    VIEWS, Identifiability, assess, reachable_ratio, rz_by_extent_loss, rz_by_width_loss, same_region_after,
+    wrapped_rz_error)
 from pipeline.action_model.toy import toy_squeeze
 from pipeline.world.base import Grasp
 from repo_paths import TESTS_DATA
@@ -99,3 +102,64 @@ def test_cli_prints_the_reference_and_refuses_bad_input(capsys):
     assert out["split"] == "test" and out["tuples"] > 0 and 0 <= out["rz_mse"] and 0 <= out["rz_error_deg_median"] <= 90
     assert main(["train", "identifiability", "--data", sample, "--every", "0"]) == 2
     assert "every" in capsys.readouterr().err
+
+
+def test_extent_loss_finds_the_squeeze_direction_without_the_grasp_point():
+    rng = np.random.default_rng(3)
+    lump = _cylinder(rng)
+    for rz in (-0.9, 0.2, 1.3):
+        squeezed = toy_squeeze(lump, Grasp(0.002, -0.001, 0.01, rz, 0.016))
+        assert abs(wrapped_rz_error(rz_by_extent_loss(lump, squeezed), rz)) <= math.radians(10)
+
+
+def test_same_region_after_takes_the_points_nearest_the_selected_centroid():
+    clusters = np.zeros((2, 4, 3))
+    clusters[1, :, 0] = 0.1  # centroids at x = 0 and x = 0.1
+    after = np.array([[0.01, 0, 0], [0.04, 0, 0], [0.06, 0, 0], [0.12, 0, 0]], dtype=float)
+    np.testing.assert_allclose(same_region_after(clusters, 1, after)[:, 0], [0.06, 0.12])
+    assert same_region_after(clusters, 0, after[3:]).shape == (0, 3)
+
+
+def test_views_of_a_collected_set_and_the_state_alone_on_d():
+    from pipeline.action_model.grasp_data import load_dataset
+
+    ds = load_dataset(TESTS_DATA / "action_sample").of_primitive("grasp")
+    refs = {v: assess(ds, view=v) for v in VIEWS}
+    for v, r in refs.items():
+        assert r.view == v and r.tuples == len(ds) and 0 <= r.rz_error_deg_median <= 90
+        assert r.d_mse_from_size is not None and r.d_mse_from_size <= r.d_mse_of_mean + 1e-12  # a line with a slope
+    with pytest.raises(ValueError, match="unknown view"):
+        assess(ds, view="grid")
+    with pytest.raises(ValueError, match="needs a grasp set with clusters"):
+        assess(_Pairs([], [], np.zeros((0, 5))), view="cluster")
+
+
+def test_reachable_ratio_is_random_over_the_mean_of_the_five_dimensions():
+    ref = Identifiability(tuples=10, rz_error_deg_median=0, rz_error_deg_rms=0, rz_mse=0.05, rz_mse_of_mean=0.2,
+                          width_after_minus_d_mm_median=0, width_after_minus_d_mm_rms=0, d_mse=0.04,
+                          d_mse_of_mean=0.03, d_mse_from_size=0.02)
+    # x, y, z 0.01 together, rz 0.05, the best d estimate 0.02: the mean 0.016
+    assert reachable_ratio(0.56, (0.002, 0.003, 0.005), ref) == pytest.approx(0.56 / 0.016)
+    ref.d_mse_from_size = None
+    assert reachable_ratio(0.56, (0.002, 0.003, 0.005), ref) == pytest.approx(0.56 / 0.018)
+
+
+def test_cli_views_and_the_ratio_from_a_table(tmp_path, capsys):
+    import json
+
+    from pipeline.cli.main import main
+
+    sample = str(TESTS_DATA / "action_sample")
+    results = tmp_path / "results.json"
+    results.write_text(json.dumps({"mse": [
+        {"seed": 0, "representation": "-", "model": "random", "test_mse": 0.5, "test_mse_dims": [0.5] * 5},
+        {"seed": 0, "representation": "cluster", "model": "frozen", "test_mse": 0.04,
+         "test_mse_dims": [0.002, 0.003, 0.005, 0.16, 0.03]}]}))
+    assert main(["train", "identifiability", "--data", sample, "--view", "cluster", "--results", str(results)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["view"] == "cluster" and out["learned_xyz_mse"] == [0.002, 0.003, 0.005]
+    best_d = min(out["d_mse"], out["d_mse_from_size"], out["d_mse_of_mean"])
+    assert out["reachable_ratio"] == pytest.approx(0.5 / ((0.01 + out["rz_mse"] + best_d) / 5))
+    results.write_text(json.dumps({"mse": []}))
+    assert main(["train", "identifiability", "--data", sample, "--results", str(results)]) == 2
+    assert str(results) in capsys.readouterr().err

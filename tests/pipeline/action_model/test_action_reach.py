@@ -182,6 +182,27 @@ def test_search_summary_by_function():
     assert s["all"]["n"] == 3 and s["all"]["recorded_matches_pct"] == 100.0
 
 
+def test_sources_are_summarised_beside_the_recorded_actions_and_tabled():
+    from pipeline.action_model.reach_report import reach_markdown
+    from pipeline.action_model.reach_search import summarize_search
+
+    def rec(before, recorded, rule, rnd):  # the grid off: no best candidate
+        return {"function": "flatten", "before_mm": before, "recorded_after_mm": recorded, "best_after_mm": None,
+                "best_closer_pct": None, "best_grasp_after_mm": None, "best_press_after_mm": None,
+                "candidates_closer_pct": None, "recorded_matches": True, "other_weights": [],
+                "sources": [{"name": "press rule", "closer_pct": 100 * (1 - rule / before)},
+                            {"name": "random", "closer_pct": 100 * (1 - rnd / before)}]}
+
+    s = summarize_search([rec(4.0, 3.0, 2.0, 4.4), rec(5.0, 4.0, 4.0, 5.0)])["flatten"]
+    assert s["any_moved_pct"] is None and s["best_closer_median_pct"] is None
+    src = s["sources"]
+    assert src["recorded"] == {"n": 2, "moved_pct": 100.0, "closer_median_pct": pytest.approx((25.0 + 20.0) / 2)}
+    assert src["press rule"]["closer_median_pct"] == pytest.approx((50.0 + 20.0) / 2)
+    assert src["random"]["moved_pct"] == 0.0  # 10% farther, and no change
+    md = reach_markdown({"summary": {}, "search": {"flatten": s}})
+    assert "| flatten | press rule | 2 | 100.0% | 35.0% |" in md and "| flatten | random | 2 | 0.0% |" in md
+
+
 def test_cli_reach_writes_the_report(tmp_path, capsys):
     from pipeline.cli.main import main
 

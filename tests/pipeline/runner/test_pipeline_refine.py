@@ -113,9 +113,48 @@ def test_search_replays_the_trial_and_tries_single_actions_at_each_step(line_tri
     assert rep["summary"]["flatten"]["n"] == 2 and rep["summary"]["all"]["recorded_matches_pct"] == 100.0
     monkeypatch.setattr(reach_search, "_distance_after", lambda *a, **k: pytest.fail("re-ran a searched step"))
     assert search_trials([line_trial], tmp_path / "r", cfg, progress=False)["records"] == recs
+    # a folder made before the sources' fields existed was made with their defaults: still resumed
+    cfg_file = tmp_path / "r" / "search" / "config.json"
+    old = {k: v for k, v in json.loads(cfg_file.read_text()).items() if k not in ("models", "rules", "random")}
+    cfg_file.write_text(json.dumps(old))
+    assert search_trials([line_trial], tmp_path / "r", cfg, progress=False)["records"] == recs
     with pytest.raises(InputError) as e:
         search_trials([line_trial], tmp_path / "r", SearchConfig(turns=3), progress=False)
     assert "config.json" in str(e.value)
+
+
+def test_search_sources_meet_on_the_trials_own_subgoals(line_trial, tmp_path):
+    """SearchConfig's sources with the grid off: the packaged press model, the press rule and Random act from
+    each replayed state for its sub-goal, measured as the trial's own action was."""
+    from pipeline.action_model.reach_search import SearchConfig, search_trials
+    from pipeline.cli.run_cmd import DEFAULT_PRESS_MODEL
+
+    cfg = SearchConfig(turns=0, press_turns=0, kinds=("press",), models=(str(DEFAULT_PRESS_MODEL),), rules=True,
+                       random=2)
+    rep = search_trials([line_trial], tmp_path / "s", cfg, progress=False)
+    model = f"model {DEFAULT_PRESS_MODEL}"
+    checked = 0
+    for r in rep["records"]:
+        assert r["candidates_n"] == 0 and r["best_after_mm"] is None and r["best_action"] is None
+        assert [x["name"] for x in r["sources"]] == [model, "press rule", "random", "random"]
+        assert all(x["action"]["kind"] == "press" for x in r["sources"])
+        assert r["sources"][2]["action"] != r["sources"][3]["action"]  # two draws
+        for x in r["sources"]:
+            assert x["closer_pct"] == pytest.approx(100 * (1 - x["after_mm"] / r["before_mm"]))
+        step = {s.index: s for s in TrialReader(line_trial).steps()}[r["step"]]
+        if step.action["chosen_by"] == "press rule (pipeline.subgoal.press_rule)":  # the rule's own press was made
+            rule = r["sources"][1]["action"]["press"]
+            assert rule == pytest.approx(step.action["press"], abs=1e-6)  # the same state gives the rule the same press
+            assert r["sources"][1]["after_mm"] == pytest.approx(r["recorded_after_mm"], abs=1e-3)
+            checked += 1
+    assert checked >= 1
+    s = rep["summary"]["flatten"]
+    assert s["best_closer_median_pct"] is None and s["any_moved_pct"] is None
+    assert set(s["sources"]) == {"recorded", model, "press rule", "random"}
+    assert s["sources"]["random"]["n"] == 2 * s["n"] and s["sources"]["recorded"]["n"] == s["n"]
+    # every policy's action is the same from the same state: a second folder measures the same
+    again = search_trials([line_trial], tmp_path / "s2", cfg, progress=False)
+    assert [r["sources"] for r in again["records"]] == [r["sources"] for r in rep["records"]]
 
 
 def test_pipeline_trial_writes_its_goal_and_evaluation_measures_against_it(line_trial, tmp_path):
