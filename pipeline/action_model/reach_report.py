@@ -28,8 +28,9 @@ def reach_markdown(report: dict) -> str:
             lines.append(f"| {name} | {fn} | {e['n']} | {_f(e['asked_axis_pct'], '{:+.1f}')}% | "
                          f"{_f(e['made_axis_pct'], '{:+.1f}')}% | {_f(e['made_across_pct'], '{:+.1f}')}% | "
                          f"{_f(e['made_third_pct'], '{:+.1f}')}% |")
-    search = report.get("search")
-    if search:
+    search = report.get("search") or {}
+    grid = {fn: x for fn, x in search.items() if x.get("best_closer_median_pct") is not None}  # the grid was on
+    if grid:
         lines += ["", "## The best single action (search)", "",
                   "Each step replayed and a grid of single actions tried from the same state (recorded: the trial's "
                   "own action; any: some candidate moved the cluster closer; best closer: the best candidate's "
@@ -37,26 +38,28 @@ def reach_markdown(report: dict) -> str:
                   "that moved it closer, median over steps).", "",
                   "| sub-goal | n | recorded moved | any moved (grasp / press) | best closer (median) | "
                   "candidates closer | replay matches |", "| --- | --- | --- | --- | --- | --- | --- |"]
-        for fn, s in search.items():
+        for fn, s in grid.items():
             lines.append(f"| {fn} | {s['n']} | {_f(s['recorded_moved_pct'])}% | {_f(s['any_moved_pct'])}% "
                          f"({_f(s['grasp_any_moved_pct'])}% / {_f(s['press_any_moved_pct'])}%) | "
                          f"{_f(s['best_closer_median_pct'])}% | {_f(s['candidates_closer_median_pct'])}% | "
                          f"{_f(s['recorded_matches_pct'])}% |")
-        with_sources = {fn: s["sources"] for fn, s in search.items() if s.get("sources")}
-        if with_sources:
-            lines += ["", "## Policies from the same states (search sources)", "",
-                      "Each source's action for the step's sub-goal from the replayed state (recorded: the trial's "
-                      "own; model PATH: a checkpoint; the rules; random: Table 1's Random), measured as the trial's "
-                      "action was (moved: closer to the sub-goal than before; closer: median relative fall).", "",
-                      "| sub-goal | source | n | moved | closer (median) |", "| --- | --- | --- | --- | --- |"]
-            for fn, srcs in with_sources.items():
-                for name, x in srcs.items():
-                    lines.append(f"| {fn} | {name} | {x['n']} | {_f(x['moved_pct'])}% | {_f(x['closer_median_pct'])}% |")
         lines += ["", "The same candidates against the step's modification at other weights:", "",
                   "| sub-goal | weight | n | recorded moved | any moved | best closer (median) |",
                   "| --- | --- | --- | --- | --- | --- |"]
-        for fn, s in search.items():
+        for fn, s in grid.items():
             for w, x in s.get("other_weights", {}).items():
                 lines.append(f"| {fn} | {w} | {x['n']} | {_f(x['recorded_moved_pct'])}% | {_f(x['any_moved_pct'])}% "
                              f"| {_f(x['best_closer_median_pct'])}% |")
+    with_sources = {fn: s for fn, s in search.items() if s.get("sources")}
+    if with_sources:
+        lines += ["", "## Policies from the same states (search sources)", "",
+                  "Each source's action for the step's sub-goal from the replayed state (recorded: the trial's "
+                  "own; model PATH: a checkpoint; the rules; random: Table 1's Random), measured as the trial's "
+                  "action was (moved: closer to the sub-goal than before; closer: median relative fall).", "",
+                  "| sub-goal | source | n | moved | closer (median) |", "| --- | --- | --- | --- | --- |"]
+        for fn, s in with_sources.items():
+            for name, x in s["sources"].items():
+                lines.append(f"| {fn} | {name} | {x['n']} | {_f(x['moved_pct'])}% | {_f(x['closer_median_pct'])}% |")
+        lines += ["", "Replayed recorded actions matching the trials' logged distances: " + ", ".join(
+            f"{fn} {_f(s['recorded_matches_pct'])}%" for fn, s in with_sources.items()) + "."]
     return "\n".join(lines) + "\n"

@@ -201,6 +201,7 @@ def test_sources_are_summarised_beside_the_recorded_actions_and_tabled():
     assert src["random"]["moved_pct"] == 0.0  # 10% farther, and no change
     md = reach_markdown({"summary": {}, "search": {"flatten": s}})
     assert "| flatten | press rule | 2 | 100.0% | 35.0% |" in md and "| flatten | random | 2 | 0.0% |" in md
+    assert "best single action" not in md and "n/a" not in md  # the grid was off: no grid table
 
 
 def test_cli_reach_writes_the_report(tmp_path, capsys):
