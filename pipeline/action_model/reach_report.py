@@ -60,6 +60,15 @@ def reach_markdown(report: dict) -> str:
         for fn, s in with_sources.items():
             for name, x in s["sources"].items():
                 lines.append(f"| {fn} | {name} | {x['n']} | {_f(x['moved_pct'])}% | {_f(x['closer_median_pct'])}% |")
+        pairs = [(fn, x) for fn, s in with_sources.items() for x in s.get("paired", [])]
+        if pairs:
+            lines += ["", "Paired over the steps both acted at (a's closer-% less b's; two-sided Wilcoxon signed-rank "
+                      "test of the differences):", "",
+                      "| sub-goal | a | b | n | median difference | a better in | p |",
+                      "| --- | --- | --- | --- | --- | --- | --- |"]
+            for fn, x in pairs:
+                lines.append(f"| {fn} | {x['a']} | {x['b']} | {x['n']} | {x['median_diff_pp']:+.1f} pp | "
+                             f"{x['a_better_pct']:.0f}% | {_f(x['wilcoxon_p'], '{:.2g}')} |")
         lines += ["", "Replayed recorded actions matching the trials' logged distances: " + ", ".join(
             f"{fn} {_f(s['recorded_matches_pct'])}%" for fn, s in with_sources.items()) + "."]
     return "\n".join(lines) + "\n"

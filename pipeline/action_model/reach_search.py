@@ -292,6 +292,7 @@ def summarize_search(records: list[dict]) -> dict[str, dict]:
                      "other_weights": _by_weight(searched)}
         if any(r.get("sources") for r in rs):
             out[name]["sources"] = summarize_sources(rs)
+            out[name]["paired"] = paired_sources(rs)
     return out
 
 
@@ -305,6 +306,34 @@ def summarize_sources(records: list[dict]) -> dict[str, dict]:
             rows.setdefault(src["name"], []).append(float(src["closer_pct"]))
     return {name: {"n": len(v), "moved_pct": 100.0 * float(np.mean(np.array(v) > 0)),
                    "closer_median_pct": float(np.median(v))} for name, v in rows.items()}
+
+
+def paired_sources(records: list[dict]) -> list[dict]:
+    """Every two sources (but Random, which may act several times a step) over the steps both acted at:
+    {"a", "b", "n", "median_diff_pp" (a's closer-% less b's, median over steps), "a_better_pct", "wilcoxon_p"
+    (two-sided signed-rank test of the differences, zero differences dropped; None where all are zero)}."""
+    from scipy.stats import wilcoxon
+
+    names: list[str] = []
+    for r in records:
+        for src in r.get("sources", []):
+            if src["name"] != "random" and src["name"] not in names:
+                names.append(src["name"])
+    out = []
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            d = []
+            for r in records:
+                got = {x["name"]: float(x["closer_pct"]) for x in r.get("sources", [])}
+                if a in got and b in got:
+                    d.append(got[a] - got[b])
+            d = np.asarray(d)
+            if not len(d):
+                continue
+            p = float(wilcoxon(d).pvalue) if np.any(d != 0) else None
+            out.append({"a": a, "b": b, "n": int(len(d)), "median_diff_pp": float(np.median(d)),
+                        "a_better_pct": 100.0 * float(np.mean(d > 0)), "wilcoxon_p": p})
+    return out
 
 
 def _by_weight(records: list[dict]) -> dict[str, dict]:

@@ -202,6 +202,27 @@ def test_sources_are_summarised_beside_the_recorded_actions_and_tabled():
     md = reach_markdown({"summary": {}, "search": {"flatten": s}})
     assert "| flatten | press rule | 2 | 100.0% | 35.0% |" in md and "| flatten | random | 2 | 0.0% |" in md
     assert "best single action" not in md and "n/a" not in md  # the grid was off: no grid table
+    # the rule against the trials' sources paired step by step (Random, drawn per step, is not paired)
+    assert [(x["a"], x["b"]) for x in s["paired"]] == []  # one pairable source: nothing to pair
+
+
+def test_sources_are_compared_step_by_step():
+    from scipy.stats import wilcoxon
+
+    from pipeline.action_model.reach_search import paired_sources
+
+    a = [30.0, 40.0, 10.0, 25.0, 50.0, 35.0]
+    b = [20.0, 41.0, 5.0, 25.0, 30.0, 30.0]
+    recs = [{"sources": [{"name": "model A", "closer_pct": x}, {"name": "press rule", "closer_pct": y},
+                         {"name": "random", "closer_pct": -5.0}]} for x, y in zip(a, b)]
+    (pair,) = paired_sources(recs)
+    d = [x - y for x, y in zip(a, b)]
+    assert (pair["a"], pair["b"], pair["n"]) == ("model A", "press rule", 6)
+    assert pair["median_diff_pp"] == pytest.approx(sorted(d)[2] / 2 + sorted(d)[3] / 2)
+    assert pair["a_better_pct"] == pytest.approx(100 * 4 / 6)
+    assert pair["wilcoxon_p"] == pytest.approx(wilcoxon(d).pvalue)
+    same = [{"sources": [{"name": "A", "closer_pct": 1.0}, {"name": "B", "closer_pct": 1.0}]}] * 3
+    assert paired_sources(same)[0]["wilcoxon_p"] is None  # no difference to test
 
 
 def test_cli_reach_writes_the_report(tmp_path, capsys):
