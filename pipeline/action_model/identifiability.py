@@ -18,7 +18,8 @@ Three views of the same tuples (``VIEWS``), each what one kind of model input ho
   extent fell most (through the true point the slab of a 15-20 mm cluster is thinner than its
   perception's scatter, and did worse);
 - ``region``: the selected cluster before and the same region of the clay after (the points after nearest
-  the selected cluster's centroid among the state's cluster centroids, not re-clustered), the same estimate.
+  the selected cluster's centroid among the state's cluster centroids, not re-clustered: the goal
+  experiment's ``evaluate.region_points``), the same estimate.
 
 Beside the width-after estimate of d, ``d_mse_from_size`` is what the state alone says about it: d as a
 line (two parameters fitted on the assessed tuples themselves) in the extent along the true closing
@@ -76,16 +77,6 @@ def rz_by_extent_loss(state: np.ndarray, goal: np.ndarray, step_deg: float = 5.0
     return float(angles[int(np.argmax(spread(state) - spread(goal)))])
 
 
-def same_region_after(state_clusters: np.ndarray, selected: int, clay_after: np.ndarray) -> np.ndarray:
-    """The points of the clay after a step (M, 3) nearest the selected cluster's centroid among the state's
-    cluster centroids (K, P, 3): the same region of the clay, not the re-perceived cluster. Empty (0, 3)
-    where no point is nearest it."""
-    cent = np.asarray(state_clusters, np.float64).mean(1)
-    after = np.asarray(clay_after, np.float64)
-    nearest = np.argmin(((after[:, None, :] - cent[None]) ** 2).sum(-1), axis=1)
-    return after[nearest == int(selected)]
-
-
 def _line_fit_residuals(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     X = np.stack([x, np.ones_like(x)], axis=1)
     return y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
@@ -105,9 +96,11 @@ def _view_clouds(ds, view: str):
         return
     if not hasattr(ds, "state_clusters"):
         raise ValueError(f"view '{view}' needs a grasp set with clusters (a GraspDataset)")
+    from .evaluate import region_points  # the goal experiment's same region
+
     before, after = ds.selected_pairs()
     for i, (_, g) in enumerate(ds.full_pairs()):
-        goal = after[i] if view == "cluster" else same_region_after(ds.state_clusters[i], ds.selected[i], g)
+        goal = after[i] if view == "cluster" else region_points(g, ds.state_clusters[i].mean(1), int(ds.selected[i]))
         yield before[i], goal, before[i]
 
 
@@ -132,8 +125,8 @@ def assess(ds, every: int = 1, step_deg: float = 5.0, view: str = "clay") -> Ide
             if cluster_before is not None or width_of != "cluster":  # what d was drawn against, before
                 size.append(d_reference_width(width_of, s, cluster_before, a[:3], a[3]))
         else:  # the view holds the cluster alone: its own extents
-            rz_est.append(rz_by_extent_loss(s, g, step_deg) if len(g) >= 2 else 0.0)
-            width_after.append(d_reference_width("cluster", g, g, a[:3], a[3]) if len(g) >= 2 else 0.0)
+            rz_est.append(rz_by_extent_loss(s, g, step_deg))
+            width_after.append(d_reference_width("cluster", g, g, a[:3], a[3]))
             size.append(d_reference_width("cluster", s, s, a[:3], a[3]))
         keep.append(i)
     if not keep:

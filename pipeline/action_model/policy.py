@@ -51,6 +51,14 @@ def checkpoint_primitive(path: str | Path) -> str:
     return str((read_checkpoint(path).get("config") or {}).get("primitive", "grasp"))
 
 
+def checkpoint_goals(path: str | Path) -> str:
+    """The goal form an action checkpoint was trained on (``ActionConfig.goals``; 'observed' for checkpoints from
+    before relabeled goals)."""
+    from .checkpoint import read_checkpoint
+
+    return str((read_checkpoint(path).get("config") or {}).get("goals", "observed"))
+
+
 class GraspPredictor:
     """From cluster stacks to a physical Grasp: what the trial runner calls for each sub-goal."""
 

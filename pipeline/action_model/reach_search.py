@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.common.config import json_form, with_defaults
 from pipeline.common.errors import InputError
 from pipeline.common.io import read_json, write_json
 
@@ -63,9 +64,6 @@ class SearchConfig:
     rules: bool = False  # the pipeline's grasp rule (grasp steps) and press rule (press steps) tried too
     random: int = 0  # this many uniform random actions of the step's kind (Table 1's Random) tried too
 
-
-def _defaults_json() -> dict:
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(SearchConfig()).items()}
 
 
 def grasp_candidates(cluster: np.ndarray, limits: dict, cfg: SearchConfig) -> list:
@@ -366,12 +364,11 @@ def search_trials(trials: list[str | Path], out: str | Path, cfg: SearchConfig, 
     folder = out / "search"
     folder.mkdir(parents=True, exist_ok=True)
     cfg_path = folder / "config.json"
-    want = asdict(cfg)
-    want = {k: list(v) if isinstance(v, tuple) else v for k, v in want.items()}
+    want = json_form(asdict(cfg))
     if cfg_path.exists():
         have = read_json(cfg_path)
         # a folder from before a config field existed was made with that field's default
-        if not isinstance(have, dict) or {**_defaults_json(), **have} != want:
+        if not isinstance(have, dict) or with_defaults(have, SearchConfig) != want:
             raise InputError("this folder holds a search made with another config; use a new --out",
                              file=str(cfg_path), value=have)
     else:

@@ -18,22 +18,22 @@ from dataclasses import replace
 import numpy as np
 
 from pipeline.geometry.modify import SHRINK, flatten
+from pipeline.subgoal.search import top_height
 
-TOP_QUANTILE = 0.9  # a cloud's top: perceived points scatter above the surface (the press rule's)
 GOALS = ("observed", "flatten")
 
 
 def flatten_weight(before: np.ndarray, after: np.ndarray) -> float:
     """The paper's flatten weight (in [0, 1]) whose sub-goal brings the top of ``before`` (P, 3) m, its
-    TOP_QUANTILE height above its lowest point, down as far as the top of ``after`` (the same region after
+    ``top_height`` above its lowest point, down as far as the top of ``after`` (the same region after
     the press) came: h' / h = 1 - SHRINK * w. A region that did not come down asks 0; one that came down
     by more than weight 1's half asks 1."""
     b = np.asarray(before, np.float64)
     floor = float(b[:, 2].min())
-    h0 = float(np.quantile(b[:, 2], TOP_QUANTILE)) - floor
+    h0 = top_height(b) - floor
     if h0 <= 0:
         return 0.0
-    h1 = float(np.quantile(np.asarray(after, np.float64)[:, 2], TOP_QUANTILE)) - floor
+    h1 = top_height(after) - floor
     return float(np.clip((1.0 - h1 / h0) / SHRINK, 0.0, 1.0))
 
 

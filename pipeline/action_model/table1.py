@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.common.config import changed_fields, dotted_get, json_form, to_dict
+from pipeline.common.config import changed_fields, dotted_get, json_form, to_dict, with_defaults
 from pipeline.common.errors import InputError
 from pipeline.common.io import append_jsonl, read_json, read_jsonl, write_json
 from pipeline.world.base import ACTION_KEYS
@@ -335,7 +335,7 @@ def _check_same_training(work: Path, cfg: Table1Config) -> None:
     old = {k: old.get(k) for k in TRAINING_KEYS}
     for k in ("pretrain", "actions"):  # a field the record predates counts as its default
         if isinstance(old[k], dict):
-            old[k] = {**json_form(to_dict(type(getattr(cfg, k))())), **old[k]}
+            old[k] = with_defaults(old[k], type(getattr(cfg, k)))
     changed = changed_fields(old, now)
     if changed:
         k = changed[0]

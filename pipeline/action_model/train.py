@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from pipeline.common.config import changed_fields, to_dict
+from pipeline.common.config import changed_fields, to_dict, with_defaults
 from pipeline.common.errors import InputError
 from pipeline.common.io import append_jsonl, read_json, read_jsonl, write_json
 from pipeline.common.seeding import make_rng
@@ -149,7 +149,7 @@ class _Run:
             raise InputError("run folder already holds a run; pass --resume to continue it or use a new --out",
                              file=str(self.out))
         if self.last.exists():
-            _check_resumable(self.out / "config.json", to_dict(cfg), defaults=to_dict(type(cfg)()))
+            _check_resumable(self.out / "config.json", cfg)
         self.out.mkdir(parents=True, exist_ok=True)
         write_json(self.out / "config.json", {"kind": kind, "config": to_dict(cfg)})
 
@@ -157,13 +157,14 @@ class _Run:
 RESUME_MAY_CHANGE = ("epochs",)  # a resumed run may be trained for longer; anything else is another run
 
 
-def _check_resumable(path: Path, new: dict, defaults: dict | None = None) -> None:
-    """Refuse to resume a run folder whose recorded config differs from ``new`` in a field other than
+def _check_resumable(path: Path, cfg) -> None:
+    """Refuse to resume a run folder whose recorded config differs from ``cfg`` in a field other than
     RESUME_MAY_CHANGE (resuming would mix two runs' training); a field the record lacks (it predates the
-    field) counts as its value in ``defaults``."""
+    field) counts as its default."""
     if not path.exists():
         return
-    old = {**(defaults or {}), **read_json(path).get("config", {})}
+    old = with_defaults(read_json(path).get("config", {}), type(cfg))
+    new = to_dict(cfg)
     changed = changed_fields(old, new, ignore=RESUME_MAY_CHANGE)
     if changed:
         k = changed[0]

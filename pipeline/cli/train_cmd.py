@@ -191,19 +191,17 @@ def _actions(args) -> int:
 def _evaluate(args) -> int:
     from pipeline.action_model.evaluate import mse
     from pipeline.action_model.grasp_data import PRESS_DIMS, load_dataset
-    from pipeline.action_model.policy import DirectPolicy, checkpoint_primitive
+    from pipeline.action_model.policy import DirectPolicy, checkpoint_goals, checkpoint_primitive
     from pipeline.world.base import ACTION_KEYS
     from pipeline.action_model.representation import frame_anchors, from_frame
     from pipeline.action_model.train import dataset_inputs
 
     _torch(args)
-    from pipeline.action_model.checkpoint import read_checkpoint
-
     pol = DirectPolicy.from_checkpoint(args.checkpoint)
     primitive = checkpoint_primitive(args.checkpoint)
     ds = load_dataset(args.data).of_primitive(primitive)
     # measured on the form of goal the model was trained for (a relabeled press model: the flatten sub-goals)
-    goals = str((read_checkpoint(args.checkpoint).get("config") or {}).get("goals", "observed"))
+    goals = checkpoint_goals(args.checkpoint)
     if goals != "observed":
         from pipeline.action_model.relabel import as_flatten_subgoals
 

@@ -32,6 +32,12 @@ def json_form(value: Any) -> Any:
     return value
 
 
+def with_defaults(record: dict, cls: type) -> dict:
+    """A config ``record`` read back from a file, with the fields of dataclass ``cls`` it lacks (the file
+    predates them) at their defaults; JSON form throughout."""
+    return {**json_form(to_dict(cls())), **record}
+
+
 def changed_fields(old: dict, new: dict, ignore: tuple[str, ...] = ()) -> list[str]:
     """Sorted dotted names of the fields whose JSON forms differ between two config dicts (nested dicts
     field by field, e.g. 'actions.epochs'); top-level names in ``ignore`` are not compared."""

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.action_model.identifiability import (
-    VIEWS, Identifiability, assess, reachable_ratio, rz_by_extent_loss, rz_by_width_loss, same_region_after,
-    wrapped_rz_error)
+    VIEWS, Identifiability, assess, reachable_ratio, rz_by_extent_loss, rz_by_width_loss, wrapped_rz_error)
 from pipeline.action_model.toy import toy_squeeze
 from pipeline.world.base import Grasp
 from repo_paths import TESTS_DATA
@@ -112,12 +111,15 @@ def test_extent_loss_finds_the_squeeze_direction_without_the_grasp_point():
         assert abs(wrapped_rz_error(rz_by_extent_loss(lump, squeezed), rz)) <= math.radians(10)
 
 
-def test_same_region_after_takes_the_points_nearest_the_selected_centroid():
+def test_the_region_view_reads_the_goal_experiments_same_region():
+    from pipeline.action_model.evaluate import region_points
+
     clusters = np.zeros((2, 4, 3))
     clusters[1, :, 0] = 0.1  # centroids at x = 0 and x = 0.1
     after = np.array([[0.01, 0, 0], [0.04, 0, 0], [0.06, 0, 0], [0.12, 0, 0]], dtype=float)
-    np.testing.assert_allclose(same_region_after(clusters, 1, after)[:, 0], [0.06, 0.12])
-    assert same_region_after(clusters, 0, after[3:]).shape == (0, 3)
+    np.testing.assert_allclose(region_points(after, clusters.mean(1), 1)[:, 0], [0.06, 0.12])
+    # the clay left the region entirely: the whole clay (evaluate.region_points' contract)
+    np.testing.assert_allclose(region_points(after[3:], clusters.mean(1), 0), after[3:])
 
 
 def test_views_of_a_collected_set_and_the_state_alone_on_d():
