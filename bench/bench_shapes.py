@@ -10,10 +10,15 @@ deterministic for its seed, so this is the trial's clay) and measured on the sim
 - ``<shape>_<source>_placed_mm``: Chamfer distance (pipeline.geometry.distances.chamfer, metres ->
   mm) of the particles after the last ball is placed to the trial's goal.ply (the smooth goal);
 - ``<shape>_<source>_final_mm``: the same at the end; ``<shape>_<source>_gain_pct``: 100 (1 - final /
-  placed); ``<shape>_<source>_pieces_n``: connected clay pieces at the end
+  placed); ``<shape>_<source>_pieces_n``: pieces of clay as a viewer sees them in the final top view
+  (pipeline.geometry.surface.picture_pieces: background pixels between lumps part them);
+  ``<shape>_<source>_coupled_pieces_n``: connected clay pieces at the end as the simulator couples them
   (pipeline.geometry.pieces; two particles closer than pipeline.world.coupling.coupling_link, the gap
   at which the simulator moves one body of clay with another, are one piece: 6.6 mm at `ci`, 3.2 mm at
   `default`; pieces of at least a tenth of a ball);
+- ``<shape>_<source>_top_bump_{placed,final}_mm`` and ``..._side_bump_...``: how much the balls still show,
+  the top view's height map's and the side views' depth maps' deviation from their smoothed selves
+  (pipeline.geometry.surface), after placement and at the end, and ``..._bump_drop_pct`` their fall;
 - ``<shape>_<source>_actions_n``: refinement actions executed; ``<source>_trial_s``: trial wall times;
   ``pipeline_model_grasps_n`` / ``pipeline_rule_grasps_n`` / ``pipeline_presses_n``: the pipeline's
   executed grasps from the action model and from the grasp rule (where the check rejected the
@@ -21,8 +26,12 @@ deterministic for its seed, so this is the trial's clay) and measured on the sim
 
 Summaries (counts end in _n, percentages in _pct): ``<source>_improved_n`` shapes whose end distance
 is at least 5% below the after-placement distance (per seed, then the mean over seeds);
-``<source>_gain_median_pct`` the median over shapes of the seed-mean gain; ``x_pieces_<source>_n``
-the X's pieces (mean over seeds); ``pipeline_to_oracle_final_pct`` the pipeline's end distance over
+``<source>_gain_median_pct`` the median over shapes of the seed-mean gain, ``<source>_gain_min_pct`` its
+least and ``<source>_stacked_gain_min_pct`` its least over the stacked shapes (STACKED);
+``<source>_top_bump_drop_median_pct`` the median over the flat shapes (FLAT) of the seed-mean top-view
+bumpiness drop, ``<source>_side_bump_drop_median_pct`` the same of the side views over STACKED;
+``x_pieces_<source>_n`` the X's pieces as its final top view shows them and ``x_coupled_pieces_<source>_n``
+as the simulator couples them (means over seeds); ``pipeline_to_oracle_final_pct`` the pipeline's end distance over
 the oracle's on the median shape (100 = equal; the median shape is the median of the per-shape
 ratios of the seed-mean end distances); ``pipeline_model_to_rule_final_pct`` the same ratio of the
 pipeline with its learned models over ``pipeline_rule`` (below 100: the models bring the clay closer).
@@ -61,6 +70,35 @@ IMPROVED = 0.05  # a shape counts as improved when its end distance is this shar
 REACH_NAMES = {"action model": "model_grasp", "grasp rule": "rule_grasp", "press model": "model_press",
                "press rule": "rule_press"}
 MIN_PIECE_BALLS = 0.1  # a piece holds at least this share of one ball's particles
+FLAT = ("X", "line", "flower", "pyramid", "airplane")  # the top view's bumpiness is theirs
+STACKED = ("column", "chair", "pottery")  # the side views' bumpiness, and the stacked gain, are theirs
+
+
+def picture_pieces_of(reader) -> int | None:
+    """Pieces of clay in the trial's final top view, the largest picture of it (pipeline.geometry.surface.
+    picture_pieces); None where the trial has no final top view."""
+    import numpy as np
+    from PIL import Image
+
+    from pipeline.geometry.surface import picture_pieces
+
+    tops = {px: path for (camera, px), path in reader.final_images().items() if camera == "top"}
+    if not tops:
+        return None
+    return picture_pieces(np.asarray(Image.open(tops[max(tops)]).convert("RGB")))
+
+
+def surface_figures(placed, final, spacing: float) -> dict:
+    """Top- and side-view bumpiness (mm, pipeline.geometry.surface) of the particles after placement and at
+    the end, and their drops (%)."""
+    from pipeline.geometry.surface import side_bumpiness, top_bumpiness
+
+    out = {}
+    for view, fn in (("top", top_bumpiness), ("side", side_bumpiness)):
+        before, after = fn(placed, spacing) * 1000, fn(final, spacing) * 1000
+        out.update({f"{view}_bump_placed_mm": before, f"{view}_bump_final_mm": after,
+                    f"{view}_bump_drop_pct": 100.0 * (1.0 - after / before) if before > 0 else 0.0})
+    return out
 
 
 def measure_trial(trial: str | Path) -> dict:
@@ -98,6 +136,7 @@ def measure_trial(trial: str | Path) -> dict:
         now = chamfer(np.asarray(world.particles(), np.float64), goal)
         if i == n_place - 1:
             placed = now
+            placed_particles = np.asarray(world.particles(), np.float64)
         else:
             chosen = judged_prediction(s.action)
             if chosen is not None:
@@ -108,8 +147,11 @@ def measure_trial(trial: str | Path) -> dict:
     final = chamfer(parts, goal)
     pieces = count_pieces(parts, coupling_link(world.config), min_points=max(1, round(MIN_PIECE_BALLS * world.config.particles_per_ball)))
     chosen = [str(s.action.get("chosen_by") or "") for s in steps if s.action.get("kind") == "grasp"]
+    spacing = float(world.config.particle_volume) ** (1.0 / 3.0)
+    seen = picture_pieces_of(reader)
     return {"placed_mm": placed * 1000, "final_mm": final * 1000, "gain_pct": 100.0 * (1.0 - final / placed),
-            "pieces_n": pieces, "actions_n": len(actions) - n_place,
+            "coupled_pieces_n": pieces, "pieces_n": seen if seen is not None else pieces,
+            **surface_figures(placed_particles, parts, spacing), "actions_n": len(actions) - n_place,
             "model_grasps_n": sum(c.startswith("action model") for c in chosen),
             "rule_grasps_n": sum(c.startswith("grasp rule") for c in chosen),
             "presses_n": sum(a["kind"] == "press" for a in actions),
@@ -138,11 +180,22 @@ def summarize_rows(rows: list[dict], seeds: list[int]) -> dict[str, float]:
                         and r["final_mm"] <= (1 - IMPROVED) * r["placed_mm"]) for s in seeds]
         if any(r["source"] == source for r in rows):
             out[f"{source}_improved_n"] = mean(improved)
-            gains = [mean([r["gain_pct"] for r in rs]) for (sh, src), rs in by.items() if src == source]
-            out[f"{source}_gain_median_pct"] = float(statistics.median(gains))
+            gains = {sh: mean([r["gain_pct"] for r in rs]) for (sh, src), rs in by.items() if src == source}
+            out[f"{source}_gain_median_pct"] = float(statistics.median(gains.values()))
+            out[f"{source}_gain_min_pct"] = float(min(gains.values()))
+            stacked = [g for sh, g in gains.items() if sh in STACKED]
+            if stacked:
+                out[f"{source}_stacked_gain_min_pct"] = float(min(stacked))
+            for view, shapes in (("top", FLAT), ("side", STACKED)):
+                drops = [mean([r[f"{view}_bump_drop_pct"] for r in rs]) for (sh, src), rs in by.items()
+                         if src == source and sh in shapes and all(f"{view}_bump_drop_pct" in r for r in rs)]
+                if drops:
+                    out[f"{source}_{view}_bump_drop_median_pct"] = float(statistics.median(drops))
             x = by.get(("X", source))
             if x:
                 out[f"x_pieces_{source}_n"] = mean([r["pieces_n"] for r in x])
+                if all("coupled_pieces_n" in r for r in x):
+                    out[f"x_coupled_pieces_{source}_n"] = mean([r["coupled_pieces_n"] for r in x])
     pipe = [r for r in rows if r["source"] == "pipeline"]
     for fig in ("model_grasps_n", "rule_grasps_n", "presses_n"):
         if pipe and all(fig in r for r in pipe):
@@ -223,7 +276,9 @@ def run(preset: str | None = DEFAULT_PRESET, runs: int = 1, seeds: list[int] | N
                              **measure_trial(folder / r["trial"])})
     for r in rows:
         key = f"{r['shape'].lower()}_{r['source']}"
-        for fig in ("placed_mm", "final_mm", "gain_pct", "pieces_n", "actions_n"):
+        for fig in ("placed_mm", "final_mm", "gain_pct", "pieces_n", "coupled_pieces_n", "actions_n",
+                    "top_bump_placed_mm", "top_bump_final_mm", "top_bump_drop_pct",
+                    "side_bump_placed_mm", "side_bump_final_mm", "side_bump_drop_pct"):
             res.figures.setdefault(f"{key}_{fig}", []).append(float(r[fig]))
     for source in MEASURED:
         times = [r["trial_s"] for r in rows if r["source"] == source]

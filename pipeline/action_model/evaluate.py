@@ -219,7 +219,7 @@ def run_rule_on_case(case: GoalCase, world, cfg: GoalConfig, seed: int) -> dict:
 
     if (case.modification or {}).get("function") not in MODIFICATIONS:
         raise ValueError(f"the rules need a modification sub-goal, not {case.modification!r}")
-    mod = Modification.from_dict(case.modification)
+    mod = Modification.from_record(case.modification)
 
     def choose(world):
         if uses_press(case) and getattr(world, "can_press", False):

@@ -78,9 +78,9 @@ def refine_events(reader) -> dict[int, dict]:
 def step_subgoal(steps: dict, step: int):
     """What refinement step ``step`` of a trial's finished ``steps`` ({index: StepRecord}) aimed at:
     (its Modification, the clusters (K, P, 3) float64 it was decided on (the step before's clusters.npz),
-    the sub-goal cluster (P, 3), that clusters.npz's arrays). A step without its modification or a step
+    the sub-goal region (P, 3) per modified cluster: its union), that clusters.npz's arrays). A step without its modification or a step
     before without clusters.npz is an error naming the file."""
-    from pipeline.geometry.modify import Modification, apply_modification
+    from pipeline.geometry.modify import Modification, modified_region
 
     action = steps[step].action
     before = steps[step - 1].clusters()
@@ -89,9 +89,9 @@ def step_subgoal(steps: dict, step: int):
     if "modification" not in action:
         raise InputError("a refinement step's action.json has no modification",
                          file=str(steps[step].path / "action.json"), field="modification")
-    mod = Modification.from_dict(action["modification"])
+    mod = Modification.from_record(action["modification"])
     clusters = np.asarray(before["clusters"], np.float64)
-    return mod, clusters, apply_modification(clusters, mod)[mod.cluster], before
+    return mod, clusters, modified_region(clusters, mod), before
 
 
 def trial_reach(trial: str | Path) -> list[dict]:
@@ -116,14 +116,15 @@ def trial_reach(trial: str | Path) -> list[dict]:
         if after_z is None:
             raise InputError(f"step {step} has no clusters.npz", file=str(steps[step].path))
         perceived = Perceived.from_npz_dict(after_z)
-        after = np.asarray(perceived.clusters, np.float64)[cluster_now(perceived, mod.cluster)]
+        now = np.asarray(perceived.clusters, np.float64)
+        after = np.concatenate([now[cluster_now(perceived, c)] for c in mod.indices])
         axes = modification_axes(mod)
         b, a = float(e["cd_to_subgoal_before"]), float(e["cd_to_subgoal_after"])
         out.append({"step": step, "kind": str(action.get("kind")), "source": source_of(action.get("chosen_by")),
                     "function": mod.function, "weight": float(mod.weight),
                     "before_mm": b * 1000.0, "after_mm": a * 1000.0, "moved": a < b,
                     "closer_pct": 100.0 * (1.0 - a / b) if b > 0 else 0.0,
-                    "extent_before_mm": (extents(clusters[mod.cluster], axes) * 1000.0).tolist(),
+                    "extent_before_mm": (extents(mod.region(clusters), axes) * 1000.0).tolist(),
                     "extent_goal_mm": (extents(goal, axes) * 1000.0).tolist(),
                     "extent_after_mm": (extents(after, axes) * 1000.0).tolist()})
     return out

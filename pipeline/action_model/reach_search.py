@@ -186,7 +186,15 @@ def _searched_steps(trial: str | Path, cfg: SearchConfig):
     if missing:
         raise InputError(f"the refine events reach step {max(events)}, but the trial has no finished step "
                          f"{missing[0]} to replay", file=str(reader.root / "steps"), field="step", value=missing[0])
-    return reader, steps, events, sorted(s for s in events if str(steps[s].action.get("kind")) in cfg.kinds)
+    return reader, steps, events, sorted(s for s in events if str(steps[s].action.get("kind")) in cfg.kinds
+                                         and _single_cluster(steps[s].action))
+
+
+def _single_cluster(action: dict) -> bool:
+    """Whether a step's sub-goal modifies one cluster: the search's grid and measures are per cluster, so a
+    layer's, a bar's or the whole shape's sub-goal (a list of clusters) is not searched."""
+    cluster = (action.get("modification") or {}).get("cluster")
+    return not isinstance(cluster, list) or len(cluster) == 1
 
 
 def search_trial(trial: str | Path, cfg: SearchConfig, done: dict | None = None, on_step=None,

@@ -12,6 +12,14 @@ Factors (``s`` is the scale applied to offsets from the cluster centroid, w the 
             uniform call signature and ignored.
 w = 0 is the identity for every function. The components of the offset orthogonal to the acted-on
 axis are untouched, so the centroid (and for flatten the floor) stays where it was.
+
+Those are the paper's forms (``volume="paper"``). A ``Modification`` keeps the modified clay's volume by
+default (``volume="kept"``, DESIGN.md "Sub-goals": clay keeps its volume, so a sub-goal that adds volume is
+one no action reaches): the acted-on axis is scaled by s as above and the two axes orthogonal to it by
+1/sqrt(s) about the centroid (``keep_volume``), and the body is set back on its lowest z, so it rests where
+it rested (flatten: heights by s above the floor, x and y by 1/sqrt(s); thin: the horizontal width by s,
+length and height by 1/sqrt(s)). A modification's ``cluster`` is one index or a list of them (a layer, a
+bar, the whole shape): the union of those clusters is modified as one body about its own centroid.
 """
 
 from __future__ import annotations
@@ -142,81 +150,195 @@ def describe_functions() -> str:
     return "\n".join(f"- '{name}': {DESCRIPTIONS[name]}" for name in MODIFICATIONS.names())
 
 
-# --- a modification of one cluster of a stack ------------------------------------------------------
+# --- the volume-kept forms ------------------------------------------------------------------------
+
+VOLUME_FORMS = ("kept", "paper")  # Modification.volume: the clay's volume kept (default), or the paper's form
+DEFAULT_VOLUME = "kept"
+RECORD_VOLUME = "paper"  # the form of a recorded modification that names none (written before the field)
+
+
+def acted_axis(function: str, direction) -> np.ndarray:
+    """The unit axis (3,) a modification scales by its factor: the direction for lengthen and shorten, the
+    horizontal perpendicular of its x-y part for thin, +z for flatten."""
+    if function == "flatten":
+        return np.array([0.0, 0.0, 1.0])
+    if function == "thin":
+        d = check_direction(direction, horizontal=True)
+        return np.array([-d[1], d[0], 0.0])
+    return check_direction(direction)
+
+
+def factor(function: str, weight: float) -> float:
+    """The scale a modification applies along its acted-on axis (module docstring)."""
+    w = check_weight(weight)
+    return 1.0 + GROW * w if function == "lengthen" else 1.0 - SHRINK * w
+
+
+def keep_volume(cloud, function: str, direction, weight) -> np.ndarray:
+    """``function`` of ``cloud`` (P, 3) with the clay's volume kept: offsets from the centroid scaled by s
+    along the acted-on axis (``acted_axis``) and by 1/sqrt(s) along the two axes orthogonal to it, then the
+    body shifted back onto its lowest z (it rests where it rested); a new (P, 3) array."""
+    if function not in MODIFICATIONS:
+        raise InputError(f"unknown modification function '{function}'", field="function", value=function)
+    p = as_cloud(cloud, "cloud")
+    out_dtype = np.asarray(cloud).dtype if np.issubdtype(np.asarray(cloud).dtype, np.floating) else np.float64
+    s = factor(function, weight)
+    a = acted_axis(function, direction)
+    c = p.mean(0)
+    off = p - c
+    t = off @ a
+    rest = off - np.outer(t, a)
+    out = c + np.outer(s * t, a) + rest / math.sqrt(s)
+    out[:, 2] += p[:, 2].min() - out[:, 2].min()
+    return out.astype(out_dtype)
+
+
+def check_volume(volume) -> str:
+    """``volume`` as one of VOLUME_FORMS; InputError naming field 'volume' otherwise."""
+    if volume not in VOLUME_FORMS:
+        raise InputError(f"volume must be one of {', '.join(VOLUME_FORMS)}", field="volume", value=volume)
+    return volume
+
+
+# --- a modification of one cluster, or of several as one body, of a stack --------------------------
+
+def _indices(cluster) -> tuple[int, ...]:
+    if isinstance(cluster, (list, tuple, np.ndarray)):
+        return tuple(cluster)
+    return (cluster,)
+
 
 @dataclass(frozen=True)
 class Modification:
-    """One sub-goal edit: apply ``function`` to cluster index ``cluster`` of a (K, P, 3) stack.
+    """One sub-goal edit: apply ``function`` to cluster ``cluster`` of a (K, P, 3) stack, or to the union of
+    the clusters ``cluster`` lists (a tuple of indices: a layer, a bar, the whole shape), modified as one body.
 
     ``direction``: (dx, dy, dz), any non-zero length (normalised when applied; thin uses its x-y
-    part; flatten ignores it, so there it may be zero or omitted). ``weight``: in [0, 1], how strong the edit is.
+    part; flatten ignores it, so there it may be zero or omitted). ``weight``: in [0, 1], how strong the edit
+    is. ``volume``: 'kept' (default: the clay's volume kept, ``keep_volume``) or 'paper' (the paper's form,
+    one axis alone).
     """
 
-    cluster: int
+    cluster: int | tuple[int, ...]
     function: str
     direction: tuple[float, float, float]
     weight: float
+    volume: str = DEFAULT_VOLUME
 
-    FIELDS = ("cluster", "function", "direction", "weight")
+    FIELDS = ("cluster", "function", "direction", "weight", "volume")
+    REQUIRED = ("cluster", "function", "direction", "weight")
+
+    @property
+    def indices(self) -> tuple[int, ...]:
+        """The modified clusters' indices, in the order given (one for a single cluster)."""
+        return tuple(int(c) for c in _indices(self.cluster))
+
+    @property
+    def first(self) -> int:
+        """The first modified cluster: where a single-cluster consumer (an action model) reads the region."""
+        return self.indices[0]
 
     def validate(self, n_clusters: int | None = None) -> "Modification":
-        """Raise InputError naming the field for an unknown function, a cluster outside 0..n_clusters-1,
-        a weight outside [0, 1] or a zero / non-finite direction; returns self."""
+        """Raise InputError naming the field for an unknown function, a cluster outside 0..n_clusters-1 (or an
+        empty or repeating list of them), a weight outside [0, 1], a zero / non-finite direction or an unknown
+        volume form; returns self."""
         if self.function not in MODIFICATIONS:
             raise InputError(f"unknown modification function '{self.function}'. "
                              f"Available: {', '.join(MODIFICATIONS.names())}", field="function")
-        if isinstance(self.cluster, bool) or not isinstance(self.cluster, (int, np.integer)):
-            raise InputError("cluster must be an integer index", field="cluster", value=self.cluster)
+        items = _indices(self.cluster)
+        if not items:
+            raise InputError("the cluster list is empty", field="cluster", value=list(items))
         hi = f"{n_clusters - 1}" if n_clusters is not None else "K-1"
-        if self.cluster < 0 or (n_clusters is not None and self.cluster >= n_clusters):
-            raise InputError(f"cluster {self.cluster} is outside 0..{hi}", field="cluster")
+        for c in items:
+            if isinstance(c, bool) or not isinstance(c, (int, np.integer)):
+                raise InputError("cluster must be an integer index or a list of them", field="cluster",
+                                 value=self.cluster if not isinstance(self.cluster, tuple) else list(self.cluster))
+            if c < 0 or (n_clusters is not None and c >= n_clusters):
+                raise InputError(f"cluster {c} is outside 0..{hi}", field="cluster")
+        if len(set(int(c) for c in items)) != len(items):
+            raise InputError("the cluster list repeats an index", field="cluster", value=[int(c) for c in items])
         check_weight(self.weight)
         check_direction(self.direction, horizontal=self.function == "thin", allow_zero=self.function == "flatten")
+        check_volume(self.volume)
         return self
 
     @classmethod
-    def from_dict(cls, d: dict, *, n_clusters: int | None = None) -> "Modification":
-        """Build and validate from ``{"cluster", "function", "direction", "weight"}`` (locked keys;
-        ``direction`` may be omitted for flatten, meaning (0, 0, -1))."""
+    def from_dict(cls, d: dict, *, n_clusters: int | None = None, volume: str = DEFAULT_VOLUME) -> "Modification":
+        """Build and validate from ``{"cluster", "function", "direction", "weight"[, "volume"]}`` (locked keys;
+        ``direction`` may be omitted for flatten, meaning (0, 0, -1); ``cluster`` an index or a list of them;
+        ``volume`` absent: the given default)."""
         if not isinstance(d, dict):
             raise InputError("a modification is an object with cluster, function, direction, weight", value=d)
         unknown = sorted(set(d) - set(cls.FIELDS))
         if unknown:
             raise InputError(f"unknown key(s) {', '.join(unknown)} in a modification. Valid: {', '.join(cls.FIELDS)}",
                              field=unknown[0])
-        for key in cls.FIELDS:
+        for key in cls.REQUIRED:
             if key not in d and not (key == "direction" and d.get("function") == "flatten"):
                 raise InputError("missing in a modification", field=key)
         function = d["function"]
         if not isinstance(function, str):
             raise InputError("function must be a name", field="function", value=function)
         cluster = d["cluster"]
-        if isinstance(cluster, float) and cluster.is_integer():
+        if isinstance(cluster, (list, tuple)):
+            cluster = tuple(int(c) if isinstance(c, float) and c.is_integer() else c for c in cluster)
+            if len(cluster) == 1:
+                cluster = cluster[0]
+        elif isinstance(cluster, float) and cluster.is_integer():
             cluster = int(cluster)
         direction = d.get("direction", (0.0, 0.0, -1.0))
         check_direction(direction, allow_zero=True)  # rejects non-numbers before the tuple() below
         mod = cls(cluster=cluster, function=function,
                   direction=tuple(float(v) for v in np.asarray(direction, dtype=float).reshape(3)),
-                  weight=check_weight(d["weight"]))
+                  weight=check_weight(d["weight"]), volume=check_volume(d.get("volume", volume)))
         return mod.validate(n_clusters)
 
+    @classmethod
+    def from_record(cls, d: dict, *, n_clusters: int | None = None) -> "Modification":
+        """``from_dict`` of a recorded modification (an action.json's): one that names no ``volume`` was made
+        before the field existed, in the paper's form (RECORD_VOLUME)."""
+        return cls.from_dict(d, n_clusters=n_clusters, volume=RECORD_VOLUME)
+
     def to_dict(self) -> dict:
-        return {"cluster": int(self.cluster), "function": self.function,
-                "direction": [float(v) for v in self.direction], "weight": float(self.weight)}
+        idx = self.indices
+        return {"cluster": idx[0] if len(idx) == 1 and not isinstance(self.cluster, tuple) else list(idx),
+                "function": self.function, "direction": [float(v) for v in self.direction],
+                "weight": float(self.weight), "volume": self.volume}
 
     def apply_to_cloud(self, cloud) -> np.ndarray:
-        """The modified copy of one cluster (P, 3)."""
+        """The modified copy of one body (P, 3): the paper's function, or its volume-kept form."""
         self.validate()
+        if self.volume == "kept":
+            return keep_volume(cloud, self.function, self.direction, self.weight)
         return MODIFICATIONS.get(self.function)(cloud, self.direction, self.weight)
+
+    def region(self, clusters) -> np.ndarray:
+        """The union (sum of P_i, 3) of the modified clusters of ``clusters`` (K, P, 3), in index order."""
+        arr = as_clusters(clusters)
+        self.validate(len(arr))
+        return np.concatenate([np.asarray(arr[c]) for c in self.indices], axis=0)
 
 
 def apply_modification(clusters, mod: Modification) -> np.ndarray:
-    """A copy of ``clusters`` (K, P, 3) with cluster ``mod.cluster`` replaced by its modified version."""
+    """A copy of ``clusters`` (K, P, 3) with the modified clusters replaced: one cluster by its modified version,
+    a list of them by their union modified as one body and split back into its clusters."""
     arr = as_clusters(clusters)
     mod.validate(len(arr))
     out = np.array(arr, copy=True)
-    out[mod.cluster] = mod.apply_to_cloud(arr[mod.cluster])
+    idx = mod.indices
+    if len(idx) == 1:
+        out[idx[0]] = mod.apply_to_cloud(arr[idx[0]])
+        return out
+    body = mod.apply_to_cloud(mod.region(arr))
+    p = arr.shape[1]
+    for n, c in enumerate(idx):
+        out[c] = body[n * p:(n + 1) * p]
     return out
+
+
+def modified_region(clusters, mod: Modification) -> np.ndarray:
+    """The sub-goal of the modified region: the union of ``mod``'s clusters after ``apply_modification``."""
+    return mod.region(apply_modification(clusters, mod))
 
 
 def apply_modifications(clusters, mods: Sequence[Modification]) -> np.ndarray:

@@ -13,7 +13,7 @@ WEIGHT_RANGE = (0.1, 1.0)  # weights of the random modifications, uniform in thi
 
 def random_modification(rng: np.random.Generator, cluster: int = 0,
                         weight_range: tuple[float, float] = WEIGHT_RANGE) -> Modification:
-    """A random Modification of ``cluster``: function uniform over the registry; lengthen/shorten get a
+    """A random Modification of ``cluster`` in the paper's form (``volume="paper"``, as Table 1 draws them): function uniform over the registry; lengthen/shorten get a
     uniform random 3D unit direction, thin a random horizontal one, flatten (0, 0, -1); weight uniform
     in ``weight_range``."""
     names = MODIFICATIONS.names()
@@ -28,7 +28,7 @@ def random_modification(rng: np.random.Generator, cluster: int = 0,
         direction /= np.linalg.norm(direction)
     weight = float(rng.uniform(*weight_range))
     return Modification(cluster=int(cluster), function=function,
-                        direction=tuple(float(v) for v in direction), weight=weight)
+                        direction=tuple(float(v) for v in direction), weight=weight, volume="paper")
 
 
 def make_modification_pairs(clouds, n_pairs: int, rng: np.random.Generator, *, max_pre_steps: int = 2,
@@ -58,7 +58,8 @@ def make_modification_pairs(clouds, n_pairs: int, rng: np.random.Generator, *, m
         mod = random_modification(rng, 0, weight_range)
         nxt = apply_modification(state, mod)
         states[i], nexts[i] = state[0], nxt[0]
-        mods.append(Modification(cluster=s, function=mod.function, direction=mod.direction, weight=mod.weight))
+        mods.append(Modification(cluster=s, function=mod.function, direction=mod.direction, weight=mod.weight,
+                                 volume=mod.volume))
     return states, nexts, mods
 
 

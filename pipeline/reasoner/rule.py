@@ -22,9 +22,13 @@ extraction, validation, caching and logging as a model's reply. The rules:
   cameras see surfaces too). First the join pass: lengthen along its bar every ball set on a diagonal
   that the clay still shows as placed (pipeline.subgoal.join.bar_lengthenings: the cameras cannot see
   seams of 3-5 mm close, but they see which balls were never worked); then, where the clay is in more
-  pieces than the shape, lengthen clusters toward the nearest other piece (pipeline.subgoal.join);
-  otherwise greedily pick the modifications that most reduce the chamfer distance
-  (pipeline.subgoal.search), never one the request lists as unavailable; done when none
+  pieces than the shape, lengthen clusters toward the nearest other piece (pipeline.subgoal.join); these
+  join lengthenings are in the paper's form (JOIN_VOLUME: a squeeze of a placed ball makes it longer and
+  taller, which the volume-kept form, lower too, refuses);
+  otherwise greedily pick the modifications, of single clusters and (``subgoal_groups``) of the clusters'
+  layers, bars and whole shape, that most reduce the chamfer distance (pipeline.subgoal.search), in the
+  form the request names (``payload['volume']``, volume-kept by default), never one the request lists as
+  unavailable; done when none
   improves it by the margin (``subgoal_margin``, 2%; with ``subgoal_step_margin``, e.g. 0.0067, when
   the answer's modifications do not improve it by the margin together, each by the step margin).
 - rating: chamfer distance between the clay and the aligned template -> 1..5
@@ -40,6 +44,7 @@ import numpy as np
 from pipeline.llm.base import BackendError, LLMBackend, LLMRequest
 
 KIND = "rule-based reasoner (not an LLM)"
+JOIN_VOLUME = "paper"  # the form of the join pass's lengthenings, whatever the request's (recorded in each)
 
 
 def _cellset(cells) -> set[tuple[int, int, int]]:
@@ -55,7 +60,7 @@ class RuleReasoner(LLMBackend):
 
     def __init__(self, prior: str = "templates", seed: int = 0, layers_per_call: int = 1,
                  max_modifications: int = 3, subgoal_margin: float = 0.02, subgoal_step_margin: float | None = None,
-                 max_retries: int = 0, cache_dir: str | None = None):
+                 subgoal_groups: bool = True, max_retries: int = 0, cache_dir: str | None = None):
         super().__init__("rule-based", max_retries=max_retries, cache_dir=cache_dir)
         self.prior_name = prior
         self.seed = int(seed)
@@ -63,6 +68,7 @@ class RuleReasoner(LLMBackend):
         self.max_modifications = max(1, int(max_modifications))
         self.subgoal_margin = float(subgoal_margin)
         self.subgoal_step_margin = None if subgoal_step_margin is None else float(subgoal_step_margin)
+        self.subgoal_groups = bool(subgoal_groups)  # also propose sub-goals over layers, bars and the whole shape
 
     def describe(self) -> dict:
         return {**super().describe(), "reasoner": KIND, "prior": self.prior_name}
@@ -151,18 +157,21 @@ class RuleReasoner(LLMBackend):
         goal = goal_for(shape, cells, prior=self.prior_name, seed=self.seed)
         template, cd = align_template(goal.surface, clusters.reshape(-1, 3))
         unavailable = payload.get("unavailable") or ()
-        fresh = bar_lengthenings(clusters, goal.cloud, cells, exclude=unavailable)
+        volume = payload.get("volume", "kept")  # the form the request asks modifications in
+        # the join pass's lengthenings are squeezes of placed balls, tuned on the paper's form (the ball twice as long
+        # at its height): a squeeze raises what it narrows, so the volume-kept form (lower as well) rejects them
+        fresh = bar_lengthenings(clusters, goal.cloud, cells, exclude=unavailable, volume=JOIN_VOLUME)
         if fresh:
             return {"done": False, "modifications": [m.to_dict() for m in fresh[:self.max_modifications]],
                     "reason": f"rule: {len(fresh)} ball(s) of the shape's bars still as placed (as wide and as tall "
                               f"as a ball): lengthen each along its bar before pressing, so the seams close"}
-        joins = join_modifications(clusters, template, exclude=unavailable)
+        joins = join_modifications(clusters, template, exclude=unavailable, volume=JOIN_VOLUME)
         if joins:
             return {"done": False, "modifications": [m.to_dict() for m in joins[:self.max_modifications]],
                     "reason": "rule: the clay is in more pieces than the shape: lengthen toward the nearest piece"}
         res = greedy_modifications(clusters, template, max_modifications=self.max_modifications,
                                    margin=self.subgoal_margin, step_margin=self.subgoal_step_margin,
-                                   exclude=unavailable)
+                                   exclude=unavailable, volume=volume, groups=self.subgoal_groups)
         if res.done:
             return {"done": True, "modifications": [],
                     "reason": f"rule: no modification improves the chamfer distance to the shape's surface "

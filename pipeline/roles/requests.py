@@ -95,23 +95,37 @@ def _unavailable_note(unavailable: list[dict]) -> str:
             f"(choose others, or reply done): {json.dumps(unavailable)}\n")
 
 
+VOLUME_NOTES = {
+    "kept": "Clay keeps its volume: a body lengthened by s becomes 1/sqrt(s) as wide and as tall, a flattened one "
+            "wider.",
+    "paper": "A modification changes its one axis and leaves the other two.",
+}
+
+
 def subgoal_request(shape: str, clusters_llm, units: str = "mm", unavailable: list[dict] | None = None,
-                    form="paper") -> LLMRequest:
+                    form="paper", volume: str = "kept") -> LLMRequest:
     """Modifications for the next sub-goal. clusters_llm: (10, 50, 3) float, metres, ordered bottom first.
     unavailable: modifications ({"cluster", "function", "direction", "weight"}) already proposed for this
     state that the robot could not make (told to the reasoner so that it proposes others).
     form: how the clusters are written (pipeline.roles.forms; "paper" is the paper's 50-point form).
+    volume: the form a modification takes when it names none (pipeline.geometry.modify.VOLUME_FORMS; the
+    prompt says which, and the rule reasoner proposes in it).
 
-    Reply {"done": bool, "modifications": [{"cluster", "function", "direction", "weight"}], "reason"}.
+    Reply {"done": bool, "modifications": [{"cluster": int or [int, ...], "function", "direction", "weight"
+    [, "volume"]}], "reason"}.
     """
-    from pipeline.geometry.modify import describe_functions
+    from pipeline.geometry.groups import describe_groups
+    from pipeline.geometry.modify import check_volume, describe_functions
+
+    check_volume(volume)
 
     arr = _check_clusters(clusters_llm)
     unavailable = [dict(m) for m in unavailable or []]
     prompt = render("subgoal", shape=shape, units=_units_text(units), clusters=_clusters_text(arr, units, form),
-                    functions=describe_functions(), unavailable_note=_unavailable_note(unavailable))
+                    functions=describe_functions(), unavailable_note=_unavailable_note(unavailable),
+                    volume_note=VOLUME_NOTES[volume], groups=describe_groups(arr))
     return LLMRequest("subgoal", prompt, schemas.SUBGOAL, {"shape_prompt": shape, "clusters": arr.tolist(),
-                                                           "unavailable": unavailable})
+                                                           "unavailable": unavailable, "volume": volume})
 
 
 def rating_request(shape: str, clusters_llm: np.ndarray, units: str = "mm", form="paper") -> LLMRequest:

@@ -31,13 +31,19 @@ TERMINATION = {
     "properties": {"done": {"type": "boolean"}, "reason": REASON},
     "required": ["done"],
 }
+_CLUSTER = {"type": "integer", "minimum": 0}
 MODIFICATION = {
     "type": "object",
     "properties": {
-        "cluster": {"type": "integer", "minimum": 0, "maximum": 9},
+        # one cluster (0..9), or a list of them modified as one body (a layer, a bar, the whole shape); a cluster
+        # that does not exist or an empty list passes here and is refused by the modification API with its
+        # reason (pipeline.geometry.modify.Modification.validate): the others of the reply are made, and the
+        # reasoner is told on its next ask
+        "cluster": {"anyOf": [_CLUSTER, {"type": "array", "items": _CLUSTER, "maxItems": 10}]},
         "function": {"type": "string", "enum": list(SUBGOAL_FUNCTIONS)},
         "direction": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
         "weight": {"type": "number", "minimum": 0, "maximum": 1},
+        "volume": {"type": "string", "enum": ["kept", "paper"]},
     },
     "required": ["cluster", "function", "direction", "weight"],
 }

@@ -49,6 +49,12 @@ class TrialConfig:
     # pipeline, with the effect model: the predicted relative gain an action needs to be made (None: the target's
     # default, pipeline.subgoal.effect_model MIN_GAIN for 'surface', MIN_GAIN_SOLID for 'solid')
     effect_min_gain: float | None = None
+    # pipeline: the form of the reasoner's modifications that name none (pipeline.geometry.modify.VOLUME_FORMS):
+    # 'kept' (the clay's volume kept: DESIGN.md "Sub-goals") or 'paper' (the paper's one-axis forms)
+    subgoal_volume: str = "kept"
+    # pipeline: actions one sub-goal is pursued for at most (K), the clay perceived again after each, before the
+    # reasoner is asked again (1: a new sub-goal after every action)
+    subgoal_actions: int = 3
     goal_file: str | None = None  # a user's goal cloud (.ply/.npy/.npz) for goal.ply instead of the smooth goal
     max_refine_steps: int = 24  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
     max_failed_subgoals: int = 2  # sub-goal requests that fail every retry before the trial fails
@@ -131,6 +137,15 @@ class TrialConfig:
         if self.effect_min_gain is not None and not 0.0 <= float(self.effect_min_gain) < 1.0:
             raise InputError("effect_min_gain must be in [0, 1) (a relative gain) or None", field="effect_min_gain",
                              value=self.effect_min_gain)
+        from pipeline.geometry.modify import VOLUME_FORMS
+
+        if self.subgoal_volume not in VOLUME_FORMS:
+            raise InputError(f"subgoal_volume must be one of {', '.join(VOLUME_FORMS)}", field="subgoal_volume",
+                             value=self.subgoal_volume)
+        if isinstance(self.subgoal_actions, bool) or not isinstance(self.subgoal_actions, int) \
+                or self.subgoal_actions < 1:
+            raise InputError("subgoal_actions (K, the actions one sub-goal is pursued for) must be an integer of "
+                             "at least 1", field="subgoal_actions", value=self.subgoal_actions)
         from .sculptors import traits
 
         traits(self.source).check(self)  # what only this sculptor reads (the pipeline: its action model)

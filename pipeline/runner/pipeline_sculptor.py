@@ -69,18 +69,82 @@ def get_plan(cfg: TrialConfig, writer: TrialWriter, backend, timings: Timings) -
 
 PRESS_DEEPER = 0.003  # m: with the effect model, the press rule's press is also tried this much lower
 MAX_SUBGOAL_ASKS = 3  # sub-goal requests per iteration while the robot cannot make what is proposed
+REGION_PRESSES = 3  # a flatten of several clusters: presses tried on this many of them (the highest above first)
+SUBGOAL_REACHED = 0.25  # a sub-goal is reached when its region's distance to it is this share of the first
+
+
+def excess_height(state: np.ndarray, goal: np.ndarray) -> float:
+    """How far (m) a cluster (P, 3) stands above its flattened sub-goal (P, 3): the difference of their tops
+    (pipeline.subgoal.search.top_height)."""
+    from pipeline.subgoal.search import top_height
+
+    return top_height(state) - top_height(goal)
+
+
+MODEL_FORM = "paper"  # the sub-goal form the packaged action models were trained on (Table 1's modifications)
+
+
+def trained_form_goal(clusters: np.ndarray, mod) -> np.ndarray | None:
+    """The sub-goal (K, P, 3) of ``mod`` in the form the learned action models were trained on (MODEL_FORM:
+    single clusters, the paper's one-axis modification), or None for a modification of several clusters,
+    which they were not trained for."""
+    from dataclasses import replace
+
+    from pipeline.geometry.modify import apply_modification
+
+    if len(mod.indices) > 1:
+        return None
+    return apply_modification(clusters, replace(mod, volume=MODEL_FORM))
+
+
+def restored_pursuit(writer: TrialWriter) -> dict:
+    """The pursuit (sculpt_pipeline) a resumed trial was in: from its last step, where the trial's last refine
+    event is that step's action and the step pursued a sub-goal; the sub-goal region re-made from the clusters
+    the pursuit's first action was decided on (the step before it) and that action's modification. {} else."""
+    from pipeline.geometry.modify import Modification, modified_region
+    from pipeline.trial import TrialReader
+
+    reader = TrialReader(writer.root)
+    refine = [e for e in reader.events() if e.get("kind") == "refine"]
+    steps = reader.steps()
+    if not refine or not steps or refine[-1].get("step") != steps[-1].index:
+        return {}
+    last = steps[-1].action
+    pursuit = last.get("subgoal_pursuit")
+    if not isinstance(pursuit, dict) or "modification" not in last:
+        return {}
+    by_index = {s.index: s for s in steps}
+    first = steps[-1].index
+    while by_index[first].action.get("subgoal_pursuit", {}).get("action", 1) > 1 and first - 1 in by_index:
+        first -= 1
+    base = by_index.get(first - 1)
+    arrays = base.clusters() if base is not None else None
+    if arrays is None:
+        return {}
+    start = Modification.from_record(by_index[first].action["modification"])
+    base_clusters = np.asarray(arrays["clusters"])  # as decided: the same dtype
+    model_goal = trained_form_goal(base_clusters, start)
+    return {"mod": Modification.from_record(last["modification"]), "made": int(pursuit["action"]),
+            "goal_region": modified_region(base_clusters, start),
+            "model_goal_region": None if model_goal is None else model_goal[start.first],
+            "first_before": float(by_index[first].action["cd_to_subgoal_before"]),
+            "before": float(last["cd_to_subgoal_before"]), "subgoal": last.get("subgoal"),
+            "asked_at": pursuit.get("asked_at"), "obs": None}
 
 
 def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step=None) -> None:
     """Plan, place, then refine by the reasoner's sub-goals and one checked action each (module docstring)."""
+    from dataclasses import replace
+
     from pipeline.geometry.distances import chamfer
     from pipeline.geometry.modify import apply_modification
     from pipeline.subgoal import generate_subgoal
+    from pipeline.subgoal.generator import SubgoalConfig
     from pipeline.roles.forms import PromptDoesNotFit
     from pipeline.subgoal.grasp_check import OPEN_WIDTH, PLATE, check_grasp, squeeze_whole_run
     from pipeline.subgoal.grasp_rule import grasp_for
     from pipeline.subgoal.press_rule import press_for_flatten
-    from pipeline.subgoal.search import expected_effect
+    from pipeline.subgoal.search import expected_stack
     from pipeline.world.base import PRESS_BOUNDS, Press, wrap_rz
     from pipeline.world.limits import clamp_grasp, world_limits
 
@@ -181,50 +245,63 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
     def model_judges() -> bool:
         return effect_model() is not None and not judging["not_used"]
 
-    def candidates_for(mod, clusters) -> tuple[list[tuple[object, dict]], list[dict]]:
-        """The actions that could make one modification (presses for 'flatten' where the world can press;
-        else grasps from the sources ``cfg.grasps`` names that pass the geometric check), and the rejected;
-        where the effect model judges, the variants it chooses among as well."""
+    def candidates_for(mod, clusters, goal, model_goal) -> tuple[list[tuple[object, dict]], list[dict]]:
+        """The actions that could make one modification toward the sub-goal ``goal`` (K, P, 3) (presses for
+        'flatten' where the world can press; else grasps from the sources ``cfg.grasps`` names that pass the
+        geometric check), and the rejected; where the effect model judges, the variants it chooses among as well.
+        The learned models read ``model_goal`` (the sub-goal in the form they were trained on; None: a sub-goal
+        they were not trained for, and the rules alone act). A modification of several clusters (a layer, a bar,
+        the whole shape) is acted on as one region: a press on each of its clusters, the one standing highest
+        above its sub-goal first, and a grasp of the region."""
         judged = model_judges()
-        goal = apply_modification(clusters, mod)
-        c = int(mod.cluster)
+        idx = mod.indices
         if mod.function == "flatten" and rec.world.can_press:
             out = []
-            if cfg.press_source != "rule" and cfg.press_model:  # 'model_and_rule' without a model: the rule
-                with timings.stage("action_model"):
-                    out.append((press_model().predict_press(clusters, goal, c), {"chosen_by": "press model"}))
+            if cfg.press_source != "rule" and cfg.press_model and model_goal is not None:
+                with timings.stage("action_model"):  # 'model_and_rule' without a model: the rule
+                    out.append((press_model().predict_press(clusters, model_goal, idx[0]),
+                                {"chosen_by": "press model"}))
                 if cfg.press_source == "model":
                     return out, []
-            press = press_for_flatten(clusters, goal, c, clay=clay)
             if out and not judged:  # without the effect model the model's press is made
                 return out, []
-            out.append((press, {"chosen_by": "press rule (pipeline.subgoal.press_rule)"}))
-            if judged:  # the pad turned a quarter, and deeper: the model tells which is better
-                for turn, deeper in ((1, 0.0), (0, PRESS_DEEPER), (1, PRESS_DEEPER)):
-                    z = max(press.z - deeper, PRESS_BOUNDS["z"][0])
-                    alt = Press(press.x, press.y, z, wrap_rz(press.rz + turn * math.pi / 2))
-                    what = ", ".join(w for w in ("pad turned 90 degrees" if turn else "",
-                                                 f"{deeper * 1000:.0f} mm deeper" if deeper else "") if w)
-                    out.append((alt, {"chosen_by": f"press rule, {what} (pipeline.subgoal.press_rule)"}))
+            members = sorted(idx, key=lambda c: -excess_height(clusters[c], goal[c]))
+            for n, c in enumerate(members[:REGION_PRESSES]):
+                press = press_for_flatten(clusters, goal, c, clay=clay)
+                where = f" on cluster {c} of the region" if len(idx) > 1 else ""
+                out.append((press, {"chosen_by": f"press rule{where} (pipeline.subgoal.press_rule)"}))
+                if not judged:
+                    break
+                if n == 0:  # the pad turned a quarter, and deeper: the model tells which is better
+                    for turn, deeper in ((1, 0.0), (0, PRESS_DEEPER), (1, PRESS_DEEPER)):
+                        z = max(press.z - deeper, PRESS_BOUNDS["z"][0])
+                        alt = Press(press.x, press.y, z, wrap_rz(press.rz + turn * math.pi / 2))
+                        what = ", ".join(w for w in ("pad turned 90 degrees" if turn else "",
+                                                     f"{deeper * 1000:.0f} mm deeper" if deeper else "") if w)
+                        out.append((alt, {"chosen_by": f"press rule{where}, {what} (pipeline.subgoal.press_rule)"}))
             return out, []
         # checked against what the change asks of the clay (volume kept: a lengthening narrows it across)
-        effect = expected_effect(clusters[c], mod)
+        region = mod.region(clusters)
+        effect = mod.region(goal) if mod.volume == "kept" else mod.region(expected_stack(clusters, mod))
         out, tried = [], []
-        for source in (("model", "rule") if cfg.grasps == "model_or_rule" else (cfg.grasps,)):
+        sources = ("model", "rule") if cfg.grasps == "model_or_rule" else (cfg.grasps,)
+        if model_goal is None:  # a sub-goal the model was not trained for (several clusters): the rule's grasp
+            sources = ("rule",)
+        for source in sources:
             with timings.stage("action_model" if source == "model" else "grasp_rule"):
                 if source == "rule":
-                    grasp, by = grasp_for(mod, clusters[c], goal[c], limits.get("z_min") or 0.0), "grasp rule"
+                    grasp, by = grasp_for(mod, region, mod.region(goal), limits.get("z_min") or 0.0), "grasp rule"
                 else:
-                    grasp, by = grasp_model().predict_grasp(clusters, goal, c), "action model"
+                    grasp, by = grasp_model().predict_grasp(clusters, model_goal, idx[0]), "action model"
                 grasp = clamp_grasp(grasp, limits)[0]
             # with the effect model, the model judges what the plates sweep around the cluster
-            why = check_grasp(grasp, clusters[c], effect, clay=None if judged else clay, plate=plate,
+            why = check_grasp(grasp, region, effect, clay=None if judged else clay, plate=plate,
                               open_width=open_width)
             if why is None:
                 out.append((grasp, {"chosen_by": f"{by} (checked: pipeline.subgoal.grasp_check)"}))
                 if not judged:
                     break  # without the model the first grasp that passes the check is taken
-                whole = squeeze_whole_run(grasp, clusters[c], clay, plate=plate, open_width=open_width)
+                whole = squeeze_whole_run(grasp, region, clay, plate=plate, open_width=open_width)
                 if whole is not None:  # the same squeeze on all the clay between the plates (a tower's layer)
                     out.append((clamp_grasp(whole, limits)[0],
                                 {"chosen_by": f"{by}, widened to the clay the plates sweep "
@@ -233,11 +310,11 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 tried.append({"grasp": grasp.to_dict(), "chosen_by": by, "reason": why})
         return out, tried
 
-    def action_for(mod, clusters, step: int) -> tuple[object, dict]:
-        """The action for one modification, or (None, why) when none can make the change: without the effect
-        model the first candidate that passes the geometric check; with it, the candidate the model predicts
-        brings the clay closest to the sub-goal, if that is closer by MIN_GAIN."""
-        out, tried = candidates_for(mod, clusters)
+    def action_for(mod, clusters, step: int, goal, model_goal) -> tuple[object, dict]:
+        """The action for one modification toward the sub-goal ``goal`` (K, P, 3), or (None, why) when none can
+        make the change: without the effect model the first candidate that passes the geometric check; with it,
+        the candidate the model predicts brings the clay closest to the shape, if that is closer by MIN_GAIN."""
+        out, tried = candidates_for(mod, clusters, goal, model_goal)
         if not out:
             return None, ({**tried[-1], "rejected_grasps": tried} if len(tried) > 1 else tried[-1])
         if not model_judges():
@@ -290,7 +367,55 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         made = made_candidate(info.get("effect_model"))
         return made["after_mm"] if made else math.inf
 
-    last: dict = {}  # the modification acted on at the previous iteration, its sub-goal cluster and distance
+    # the sub-goal being pursued (up to cfg.subgoal_actions actions): its modification with the cluster indices of
+    # the last decision, the sub-goal region (fixed when it was asked for), the actions made, the region's distance
+    # to it when asked and before the last action, the ask's record, and the observation the last action was
+    # decided on (the same one again: the world refused that action)
+    pursuit: dict = restored_pursuit(writer)
+
+    def pursue(it: int, obs, clusters, unavailable: list[dict]) -> Decision | None:
+        """The next action toward the pursued sub-goal, or None (the pursuit ends: the action before it was
+        refused or left the region no closer (then it is unavailable to the next ask), the sub-goal is reached,
+        K actions are made, or no candidate is predicted to help)."""
+        if not pursuit:
+            return None
+        per = obs.perceived
+        if pursuit.get("obs") is obs:  # the world refused the last action: nothing changed
+            pursuit.clear()
+            return None
+        idx = tuple(cluster_now(per, c) for c in pursuit["mod"].indices)
+        mod = replace(pursuit["mod"], cluster=idx[0] if len(idx) == 1 and not isinstance(pursuit["mod"].cluster, tuple)
+                      else idx)
+        d = float(chamfer(mod.region(clusters), pursuit["goal_region"])) if len(set(idx)) == len(idx) else math.inf
+        if d >= pursuit["before"]:  # an action that left its region no closer is not asked for again at once
+            unavailable.append(mod.to_dict() if len(set(idx)) == len(idx) else pursuit["mod"].to_dict())
+            writer.event("modification_ineffective", iteration=it, modification=unavailable[-1],
+                         reason="its action left the cluster no closer to the sub-goal")
+            pursuit.clear()
+            return None
+        if pursuit["made"] >= int(cfg.subgoal_actions) or d <= SUBGOAL_REACHED * pursuit["first_before"]:
+            pursuit.clear()
+            return None
+        goal = np.array(clusters, dtype=np.float64, copy=True)
+        p = goal.shape[1]
+        for n, c in enumerate(idx):
+            goal[c] = pursuit["goal_region"][n * p:(n + 1) * p]
+        model_goal = None
+        if pursuit.get("model_goal_region") is not None:
+            model_goal = np.array(clusters, dtype=np.float64, copy=True)
+            model_goal[idx[0]] = pursuit["model_goal_region"]
+        action, info = action_for(mod, clusters, it, goal, model_goal)
+        if action is None:
+            writer.event("subgoal_pursuit_ended", iteration=it, modification=mod.to_dict(),
+                         reason=info.get("reason"))
+            pursuit.clear()
+            return None
+        made = pursuit["made"] + 1
+        details = {"cluster": mod.to_dict()["cluster"], "modification": mod.to_dict(), "subgoal": pursuit["subgoal"],
+                   "subgoal_pursuit": {"action": made, "of": int(cfg.subgoal_actions), "asked_at": pursuit["asked_at"]},
+                   "cd_to_subgoal_before": d, "rejected": [], **info}
+        pursuit.update(mod=mod, made=made, before=d, obs=obs)
+        return Decision("act", action, details, goal_cluster=pursuit["goal_region"])
 
     def decide(it: int, obs) -> Decision:
         nonlocal clay
@@ -303,48 +428,58 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             judging["not_used"] = pieces_apart(view, judging["target"]) or balls_unworked(view)
         unavailable: list[dict] = []
         rejected: list[dict] = []
-        if last:  # an action that left its cluster no closer to its sub-goal is not asked for again at once
-            now = cluster_now(per, last["cluster"])
-            if float(chamfer(clusters[now], last["goal"])) >= last["before"]:
-                unavailable.append({**last["modification"], "cluster": now})
-                writer.event("modification_ineffective", iteration=it, modification=unavailable[-1],
-                             reason="its action left the cluster no closer to the sub-goal")
-            last.clear()
+        going_on = pursue(it, obs, clusters, unavailable)
+        if going_on is not None:
+            return going_on
         for _ in range(MAX_SUBGOAL_ASKS):
             with timings.stage("subgoals"):
                 try:
-                    sub = generate_subgoal(cfg.prompt, clusters, backend, clusters_llm=per.clusters_llm,
-                                           unavailable=unavailable, log=_llm_logger(writer))
+                    sub = generate_subgoal(cfg.prompt, clusters, backend, SubgoalConfig(volume=cfg.subgoal_volume),
+                                           clusters_llm=per.clusters_llm, unavailable=unavailable,
+                                           log=_llm_logger(writer))
                 except PromptDoesNotFit as e:  # the backend's context cannot hold the clay in any form
                     raise TrialFailed(str(e)) from None
             if not sub.ok:
                 return Decision("failed", reason=sub.reply.get("reason"))
+            if not sub.done and not sub.modifications and sub.dropped:  # every modification refused: ask again
+                for d in sub.dropped:
+                    writer.event("modification_refused", iteration=it, **d)
+                    if isinstance(d.get("modification"), dict):
+                        unavailable.append(d["modification"])
+                continue
             if sub.done or not sub.modifications:
                 why = sub.reply.get("answer_reason") or "no modification proposed"
                 return Decision("done", reason=why, details={"rejected": rejected})
-            made = []  # (modification, action, info) the robot can make, in the answer's order
+            made = []  # (modification, action, info, goal, model goal) the robot can make, in the answer's order
             for mod in sub.modifications:
-                action, info = action_for(mod, clusters, it)
+                goal = apply_modification(clusters, mod)
+                model_goal = trained_form_goal(clusters, mod)
+                action, info = action_for(mod, clusters, it, goal, model_goal)
                 if action is None:
                     unavailable.append(mod.to_dict())
                     rejected.append({"modification": mod.to_dict(), **info})
                     writer.event("action_rejected", iteration=it, modification=mod.to_dict(), **info)
                     continue
-                made.append((mod, action, info))
+                made.append((mod, action, info, goal, model_goal))
                 if cfg.subgoal_choice == "first" or not model_judges():
                     break
             if made:
-                mod, action, info = min(made, key=lambda m: predicted_after(m[2])) if len(made) > 1 else made[0]
+                mod, action, info, goal, model_goal = (min(made, key=lambda m: predicted_after(m[2])) if len(made) > 1
+                                                       else made[0])
                 if len(made) > 1:
                     info = {**info, "chosen_among": [{"modification": m.to_dict(), "predicted_after_mm":
-                                                      predicted_after(i)} for m, _, i in made]}
-                c = int(mod.cluster)
-                goal = apply_modification(clusters, mod)[c]
-                details = {"cluster": c, "modification": mod.to_dict(), "subgoal": sub.to_dict(),
-                           "cd_to_subgoal_before": float(chamfer(clusters[c], goal)), "rejected": rejected, **info}
-                last.update(cluster=c, modification=mod.to_dict(), goal=goal,
-                            before=details["cd_to_subgoal_before"])
-                return Decision("act", action, details, goal_cluster=goal)
+                                                      predicted_after(i)} for m, _, i, *_ in made]}
+                region_goal = mod.region(goal)
+                before = float(chamfer(mod.region(clusters), region_goal))
+                details = {"cluster": mod.to_dict()["cluster"], "modification": mod.to_dict(),
+                           "subgoal": sub.to_dict(),
+                           "subgoal_pursuit": {"action": 1, "of": int(cfg.subgoal_actions), "asked_at": it},
+                           "cd_to_subgoal_before": before, "rejected": rejected, **info}
+                pursuit.clear()
+                pursuit.update(mod=mod, goal_region=region_goal, made=1, first_before=before, before=before,
+                               subgoal=details["subgoal"], asked_at=it, obs=obs,
+                               model_goal_region=None if model_goal is None else model_goal[mod.first])
+                return Decision("act", action, details, goal_cluster=region_goal)
         return Decision("done", reason=f"the robot cannot make any of the {len(rejected)} modifications proposed "
                                        f"in {MAX_SUBGOAL_ASKS} requests", details={"rejected": rejected})
 

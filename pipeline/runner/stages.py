@@ -32,7 +32,7 @@ class Decision:
     action: object = None
     details: dict = field(default_factory=dict)
     reason: str | None = None
-    goal_cluster: np.ndarray | None = None  # (P, 3) the sub-goal of the acted-on cluster, if there is one
+    goal_cluster: np.ndarray | None = None  # (P, 3) the sub-goal of the acted-on cluster (or region), if there is one
 
 
 def make_world(cfg: TrialConfig):
@@ -129,9 +129,11 @@ def refine_stage(cfg: TrialConfig, writer: TrialWriter, rec: StepRecorder,
                 continue
             after = {k: d.details[k] for k in ("cluster", "cd_to_subgoal_before", "objective_before",
                                                 "objective_expected") if k in d.details}
-            if d.goal_cluster is not None:
-                now = cluster_now(obs.perceived, int(d.details["cluster"]))
-                after["cd_to_subgoal_after"] = float(chamfer(obs.perceived.clusters[now], d.goal_cluster))
+            if d.goal_cluster is not None:  # the region of the modified cluster(s) now, against its sub-goal
+                acted = d.details["cluster"]
+                now = [cluster_now(obs.perceived, int(c)) for c in (acted if isinstance(acted, list) else [acted])]
+                region = np.concatenate([np.asarray(obs.perceived.clusters)[c] for c in now])
+                after["cd_to_subgoal_after"] = float(chamfer(region, d.goal_cluster))
             writer.event("refine", iteration=it, outcome=record["kind"], step=rec.next_step, **after)
             if on_step:
                 on_step(rec.next_step, {"kind": record["kind"]})

@@ -3,8 +3,11 @@ modifications to apply and the sub-goal cloud they make.
 
 The reasoner sees the 50-point view of each cluster (the farthest-point prefix of the 256 points,
 as perception stores it); the chosen modifications are applied, in order, to the 256-point clusters.
-A modification that fails validation (pipeline.geometry.modify.Modification) is dropped with its
-reason; a 'done' answer ends refinement (any modifications sent with it are ignored and listed).
+A modification names one cluster or a list of them (a layer, a bar, the whole shape: their union is
+modified as one body) and takes the volume-kept form unless it names the paper's (``SubgoalConfig.volume``
+is the default). A modification that fails validation (pipeline.geometry.modify.Modification: a cluster
+that does not exist, an empty list, a weight outside 0..1) is dropped with its reason; a 'done' answer ends
+refinement (any modifications sent with it are ignored and listed).
 """
 
 from __future__ import annotations
@@ -28,6 +31,9 @@ class SubgoalConfig:
     max_modifications: int = 5  # modifications applied from one reply; the rest are dropped
     units: str = "mm"  # units of the coordinates in the prompt
     reply_tokens: int = 512  # context kept free for the reply when the clusters' text form is fitted to it
+    # the form of a modification whose reply names none (pipeline.geometry.modify.VOLUME_FORMS): 'kept' (the
+    # clay's volume kept, DESIGN.md "Sub-goals") or 'paper' (the paper's one-axis forms)
+    volume: str = "kept"
 
 
 @dataclass
@@ -71,7 +77,8 @@ def generate_subgoal(prompt: str, clusters: np.ndarray, backend: LLMBackend, con
         raise InputError("clusters must be a finite (K, P, 3) array", field="clusters", value=getattr(arr, "shape", None))
     view = np.asarray(clusters_llm, dtype=np.float64) if clusters_llm is not None else arr[:, : cfg.llm_points]
     reply, fitted = ask_fitted(lambda form: subgoal_request(prompt, view, units=cfg.units, unavailable=unavailable,
-                                                            form=form), backend, cfg.reply_tokens, log=log)
+                                                            form=form, volume=cfg.volume),
+                               backend, cfg.reply_tokens, log=log)
     why = reply.value.get("reason") if reply.ok and isinstance(reply.value, dict) else None
     summary = {"ok": reply.ok, "attempts": reply.attempts, "reason": reply.reason,
                "answer_reason": why[:500] if isinstance(why, str) else None}
@@ -93,7 +100,7 @@ def generate_subgoal(prompt: str, clusters: np.ndarray, backend: LLMBackend, con
             dropped.append({"modification": _short(item), "reason": f"more than {cfg.max_modifications} modifications"})
             continue
         try:
-            mod = Modification.from_dict(item, n_clusters=len(arr))
+            mod = Modification.from_dict(item, n_clusters=len(arr), volume=cfg.volume)
             goal = apply_modification(goal, mod)
         except (InputError, ValueError, TypeError) as e:
             dropped.append({"modification": _short(item), "reason": str(e)})

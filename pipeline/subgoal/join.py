@@ -37,7 +37,7 @@ from pipeline.geometry.bars import BAR_ELONGATED, bar_axis
 from pipeline.geometry.modify import Modification
 from pipeline.world.base import CELL_SIZE, cell_center
 
-from .search import PieceCounter, _key, support_height, top_height
+from .search import PieceCounter, _key, excluded_keys, support_height, top_height
 
 JOIN_WEIGHT = 1.0
 FRESH_WIDTH = 0.92  # a ball is not yet worked while it is wider across its bar than this share of a cell
@@ -48,7 +48,8 @@ DISC = 0.4  # its top: the 90th percentile height of the points within this shar
 
 
 def join_modifications(clusters: np.ndarray, template: np.ndarray, *, exclude=(),
-                       max_gap: float = CELL_SIZE, weight: float = JOIN_WEIGHT) -> list[Modification]:
+                       max_gap: float = CELL_SIZE, weight: float = JOIN_WEIGHT,
+                       volume: str = "kept") -> list[Modification]:
     """Lengthenings (nearest gap first) that join the pieces of clusters (K, P, 3) m when they are more
     than the template's (T, 3) m pieces; [] when the clay has no more pieces than the shape. None of
     ``exclude`` (modifications, or their dicts) is proposed."""
@@ -61,7 +62,7 @@ def join_modifications(clusters: np.ndarray, template: np.ndarray, *, exclude=()
     labels, real = PieceCounter(cl).labels(pts)
     if int(real.sum()) <= PieceCounter(tmpl)(tmpl):
         return []
-    skip = {_key(m if isinstance(m, Modification) else Modification.from_dict(m)) for m in exclude}
+    skip = excluded_keys(exclude)
     found: list[tuple[float, Modification]] = []
     for c in range(k):
         piece = int(np.bincount(labels[c * p:(c + 1) * p]).argmax())
@@ -83,7 +84,7 @@ def join_modifications(clusters: np.ndarray, template: np.ndarray, *, exclude=()
         if top_height(cl[c]) - support_height(cl[c]) > across:
             continue
         mod = Modification(cluster=c, function="lengthen", direction=(float(u[0]), float(u[1]), 0.0),
-                           weight=float(weight))
+                           weight=float(weight), volume=volume)
         if _key(mod) not in skip:
             found.append((float(dist[i]), mod))
     return [m for _, m in sorted(found, key=lambda t: t[0])]
@@ -128,18 +129,18 @@ def unworked_balls(clusters: np.ndarray, goal: np.ndarray, cells) -> list[tuple[
 
 
 def bar_lengthenings(clusters: np.ndarray, goal: np.ndarray, cells, *, exclude=(),
-                     weight: float = JOIN_WEIGHT) -> list[Modification]:
+                     weight: float = JOIN_WEIGHT, volume: str = "kept") -> list[Modification]:
     """Lengthenings along the goal's bar of the cluster nearest each ball that ``unworked_balls`` finds
     (module docstring), in column order, one per cluster; none of ``exclude`` is proposed."""
     cl = np.asarray(clusters, np.float64)
     centroids = cl[:, :, :2].mean(1)
-    skip = {_key(m if isinstance(m, Modification) else Modification.from_dict(m)) for m in exclude}
+    skip = excluded_keys(exclude)
     out, used = [], set()
     for (i, j), angle in unworked_balls(cl, goal, cells):
         centre = np.asarray(cell_center((i, j, 0)), np.float64)[:2]
         c = int(np.argmin(np.hypot(*(centroids - centre).T)))
         mod = Modification(cluster=c, function="lengthen", direction=(float(np.cos(angle)), float(np.sin(angle)), 0.0),
-                           weight=float(weight))
+                           weight=float(weight), volume=volume)
         if c not in used and _key(mod) not in skip:
             out.append(mod)
             used.add(c)

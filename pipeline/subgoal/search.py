@@ -7,10 +7,12 @@ improves the distance by less than ``margin`` (relative) or less than ``min_gain
 ``step_margin`` (e.g. STEP_MARGIN) the answer's modifications must gain ``margin`` together and each
 ``step_margin``.
 
-Each candidate is scored by what the robot's action would make of the cluster, ``expected_effect``:
-the modification with the clay's volume kept (a press spreads what it lowers, by the square root of
-the height it takes off what the clay rests on; a squeeze raises what it narrows), where the paper's functions move points along one axis only. The answer is the paper's
-modification itself; only the choice among them knows that clay is incompressible.
+Each candidate is scored by what the robot's action would make of the cluster, ``expected_effect``: in the
+default volume-kept form (DESIGN.md "Sub-goals") the modification itself; in the paper's form
+(``volume="paper"``) the paper's modification with the clay's volume kept (a press spreads what it lowers,
+by the square root of the height it takes off what the clay rests on; a squeeze raises what it narrows),
+where the paper's functions move points along one axis only. Candidates are single clusters and, with
+``groups``, the layers, bars and whole shape of pipeline.geometry.groups, modified as one body.
 
 The search lowers the distance raised by ``topology_weight`` of itself for each piece the clay is in
 beyond the template's own (``PieceCounter``: connected parts of the perceived points, linked within a
@@ -20,7 +22,7 @@ the shape is one piece, and a lengthening that closes the gap between them is wh
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -56,8 +58,21 @@ class SearchResult:
     distances: list[float]
 
 
+def expected_stack(clusters: np.ndarray, mod: Modification) -> np.ndarray:
+    """A copy of ``clusters`` (K, P, 3) with ``mod``'s clusters as clay would take the modification: the
+    volume-kept form as it is (pipeline.geometry.modify.apply_modification), the paper's form through
+    ``expected_effect`` (one cluster at a time: the paper's form has no groups)."""
+    if mod.volume == "kept":
+        return apply_modification(clusters, mod)
+    out = np.array(clusters, dtype=np.float64, copy=True)
+    for c in mod.indices:
+        out[c] = expected_effect(out[c], replace(mod, cluster=c))
+    return out
+
+
 def expected_effect(cluster: np.ndarray, mod: Modification) -> np.ndarray:
-    """The cluster (P, 3) after ``mod`` as clay would take it: the paper's modification, then the axes it
+    """The cluster (P, 3) after ``mod`` as clay would take it. The volume-kept form: the modification itself.
+    The paper's form: the paper's modification, then the axes it
     leaves alone scaled so that the volume stays (offsets from the centroid; heights above the cluster's
     floor). flatten by h1/h0: x-y by sqrt(h0/h1); thin by s across a direction: heights by 1/s; shorten
     by s along a horizontal u: heights by 1/s, along z: x-y by 1/sqrt(s); lengthen by g along a
@@ -65,8 +80,10 @@ def expected_effect(cluster: np.ndarray, mod: Modification) -> np.ndarray:
     resting on its floor."""
     from pipeline.geometry.modify import GROW, SHRINK
 
+    if mod.volume == "kept":
+        return apply_modification(np.asarray(cluster)[None], replace(mod, cluster=0))[0]
     floor0 = float(np.asarray(cluster)[:, 2].min())
-    out = apply_modification(cluster[None], Modification(0, mod.function, mod.direction, mod.weight))[0]
+    out = apply_modification(cluster[None], Modification(0, mod.function, mod.direction, mod.weight, "paper"))[0]
     out[:, 2] += floor0 - out[:, 2].min()  # clay rests where it rested (a vertical change about the centroid)
     w = float(mod.weight)
     d = np.asarray(mod.direction, dtype=np.float64)
@@ -136,25 +153,42 @@ class PieceCounter:
 
 
 def _key(mod: Modification) -> tuple:
-    return (int(mod.cluster), mod.function, tuple(round(float(v), 3) for v in mod.direction), round(float(mod.weight), 3))
+    return (mod.indices, mod.function, tuple(round(float(v), 3) for v in mod.direction),
+            round(float(mod.weight), 3))
 
 
-def candidates(n_clusters: int, exclude=()):
-    """Every cluster x function x direction x weight of CANDIDATE_DIRECTIONS and WEIGHTS, less ``exclude``
-    (modifications, or their dicts, that must not be proposed again)."""
-    skip = {_key(m if isinstance(m, Modification) else Modification.from_dict(m)) for m in exclude}
-    for c in range(n_clusters):
+def excluded_keys(exclude=()) -> set:
+    """The keys (``_key``) of ``exclude``: modifications, or their dicts (any volume form), not to propose."""
+    from pipeline.common.errors import InputError
+
+    keys = set()
+    for m in exclude:
+        try:
+            keys.add(_key(m if isinstance(m, Modification) else Modification.from_dict(m)))
+        except (InputError, TypeError, ValueError):  # a refused (invalid) modification: nothing to exclude
+            continue
+    return keys
+
+
+def candidates(n_clusters: int, exclude=(), *, volume: str = "kept", groups=()):
+    """Every cluster (and every group of clusters in ``groups``: index tuples) x function x direction x
+    weight of CANDIDATE_DIRECTIONS and WEIGHTS in the ``volume`` form, less ``exclude`` (modifications, or their
+    dicts, that must not be proposed again)."""
+    skip = excluded_keys(exclude)
+    targets = [*range(n_clusters), *(tuple(g) for g in groups)]
+    for c in targets:
         for fn, dirs in CANDIDATE_DIRECTIONS.items():
             for d in dirs:
                 for w in WEIGHTS:
-                    mod = Modification(cluster=c, function=fn, direction=d, weight=w)
+                    mod = Modification(cluster=c, function=fn, direction=d, weight=w, volume=volume)
                     if _key(mod) not in skip:
                         yield mod
 
 
 def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modifications: int = 3,
                          margin: float = 0.02, min_gain_m: float = 2e-5, exclude=(),
-                         topology_weight: float = TOPOLOGY_WEIGHT, step_margin: float | None = None) -> SearchResult:
+                         topology_weight: float = TOPOLOGY_WEIGHT, step_margin: float | None = None,
+                         volume: str = "kept", groups: bool = True) -> SearchResult:
     """Best modifications for clusters (K, L, 3) metres toward the aligned template (T, 3) metres; none of
     ``exclude`` is proposed. ``distances`` are the objective: chamfer (m) raised by ``topology_weight``
     per extra piece (module docstring); 0 leaves pieces out.
@@ -162,7 +196,12 @@ def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modi
     ``step_margin`` None: every chosen modification must gain ``margin`` (relative) on its own. Given: the
     answer's modifications together must gain ``margin`` of the first distance, each at least ``step_margin``
     (relative to the distance before it), so a shape that only changes by several small steps (a stack
-    whose every cluster is a little off) is still sculpted."""
+    whose every cluster is a little off) is still sculpted.
+
+    ``volume``: the form of the proposed modifications; ``groups``: also propose modifications of the
+    clusters' layers, bars and whole shape (pipeline.geometry.groups), in the volume-kept form only."""
+    from pipeline.geometry.groups import cluster_groups
+
     cur = np.asarray(clusters, dtype=np.float64)
     tmpl = np.asarray(template, dtype=np.float64)
     count = PieceCounter(cur) if topology_weight > 0 else None
@@ -179,9 +218,9 @@ def greedy_modifications(clusters: np.ndarray, template: np.ndarray, *, max_modi
     each = margin if step_margin is None else step_margin  # what each modification must gain
     for _ in range(max_modifications):
         best_mod, best_d, best_arr = None, dists[-1], None
-        for mod in candidates(len(cur), exclude):
-            arr = cur.copy()
-            arr[mod.cluster] = expected_effect(cur[mod.cluster], mod)
+        found = [g.indices for g in cluster_groups(cur)] if groups and volume == "kept" else []
+        for mod in candidates(len(cur), exclude, volume=volume, groups=found):
+            arr = expected_stack(cur, mod)
             cd = chamfer(arr.reshape(-1, 3), tmpl)
             if cd >= best_d - 1e-12:  # the pieces term only raises it: no need to count
                 continue

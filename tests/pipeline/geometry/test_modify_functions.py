@@ -140,12 +140,12 @@ def test_modification_from_dict_validation():
 def test_apply_modification_to_one_cluster_of_a_stack(rng):
     clusters = rng.normal(size=(10, 256, 3)).astype(np.float32) * 0.005
     before = clusters.copy()
-    mod = Modification(4, "lengthen", (0, 0, 1), 1.0)
+    mod = Modification(4, "lengthen", (0, 0, 1), 1.0, volume="paper")
     out = apply_modification(clusters, mod)
     np.testing.assert_array_equal(clusters, before)
     np.testing.assert_array_equal(np.delete(out, 4, 0), np.delete(clusters, 4, 0))
     np.testing.assert_allclose(out[4], lengthen(clusters[4], (0, 0, 1), 1.0))
-    both = apply_modifications(clusters, [mod, Modification(4, "shorten", (0, 0, 1), 1.0)])
+    both = apply_modifications(clusters, [mod, Modification(4, "shorten", (0, 0, 1), 1.0, volume="paper")])
     np.testing.assert_allclose(both[4], clusters[4], atol=1e-7)  # x2 then x0.5 along z
     with pytest.raises(InputError, match="cluster"):
         apply_modification(clusters, Modification(10, "thin", (1, 0, 0), 0.5))

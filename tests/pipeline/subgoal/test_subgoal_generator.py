@@ -41,7 +41,7 @@ def _cd_to_template(shape: str, clusters: np.ndarray) -> float:
 def test_rule_subgoal_makes_a_squat_column_taller(rule):
     """A column of two layers is too low: the reasoner asks for a change that makes clay taller (a squeeze
     raises what it narrows), and what it expects of it is closer to the column."""
-    from pipeline.subgoal.search import expected_effect
+    from pipeline.subgoal.search import expected_stack
 
     squat = clusters_of([c for c in shape_prior("column").cells() if c[2] < 2])
     res = generate_subgoal("column", squat, rule)
@@ -49,7 +49,7 @@ def test_rule_subgoal_makes_a_squat_column_taller(rule):
     assert res.goal_clusters.shape == (10, 256, 3) and res.goal_clusters.dtype == np.float32
     expected = squat.copy()
     for m in res.modifications:
-        expected[m.cluster] = expected_effect(expected[m.cluster], m)
+        expected = expected_stack(expected, m)
     assert expected[..., 2].max() > squat[..., 2].max()
     assert _cd_to_template("column", expected) < _cd_to_template("column", squat)
 
@@ -65,7 +65,7 @@ def test_rule_search_thins_a_diagonal_bar_across_its_diagonal():
     clay = bar(0.0075)[:2560].reshape(10, 256, 3)
     template = bar(0.004)
     template[:, 2] *= 0.0075 / 0.004  # the same clay, thinner: taller by as much (a squeeze keeps the volume)
-    res = greedy_modifications(clay, template, max_modifications=1)
+    res = greedy_modifications(clay, template, max_modifications=1, groups=False, volume="paper")
     mod = res.modifications[0]
     assert not res.done and mod.function in ("thin", "shorten")
     d = np.asarray(mod.direction)
@@ -88,9 +88,18 @@ def test_rule_subgoal_is_done_when_the_clay_matches(rule):
 
 
 def test_rule_subgoal_flattens_placed_balls_toward_the_smooth_goal(rule):
-    """Balls at the prior's cells stand a ball high; the smooth line of their volume is lower: flatten."""
-    res = generate_subgoal("line", clusters_of(shape_prior("line").cells()), rule)
-    assert res.ok and not res.done and res.modifications[0].function == "flatten"
+    """Balls at the prior's cells stand a ball high; the smooth line of their volume is lower: the first
+    sub-goal lowers the clay (a flatten, or with the volume kept a lengthening along the line, which makes
+    it lower and narrower too)."""
+    from pipeline.subgoal.search import expected_stack
+
+    balls = clusters_of(shape_prior("line").cells())
+    res = generate_subgoal("line", balls, rule)
+    assert res.ok and not res.done
+    after = expected_stack(balls, res.modifications[0])
+    assert np.quantile(after[..., 2], 0.9) < np.quantile(balls[..., 2], 0.9) - 5e-4
+    paper = generate_subgoal("line", balls, rule, SubgoalConfig(volume="paper"))  # the paper's forms: a press
+    assert paper.modifications[0].function == "flatten" and paper.modifications[0].volume == "paper"
 
 
 def test_rule_subgoal_lengthens_the_placed_xs_balls_along_their_bars_before_anything_else(rule):
@@ -222,3 +231,21 @@ def test_rule_reasoner_takes_the_step_margin_as_an_option():
 
     assert make_backend("rule").subgoal_step_margin is None  # each modification by the margin alone
     assert make_backend("rule", subgoal_step_margin=STEP_MARGIN).subgoal_step_margin == STEP_MARGIN
+
+
+def test_modifications_of_clusters_that_do_not_exist_are_dropped_with_their_reason():
+    """A reply may name a cluster list (a layer, the whole shape); a cluster outside 0..9 or an empty list is
+    refused by the modification API, the rest of the reply is applied, and the form defaults to volume-kept."""
+    clusters = clusters_of(shape_prior("column").cells())
+    reply = json.dumps({"done": False, "modifications": [
+        {"cluster": 12, "function": "thin", "direction": [1, 0, 0], "weight": 0.5},
+        {"cluster": [], "function": "flatten", "direction": [0, 0, -1], "weight": 0.5},
+        {"cluster": [0, 1, 2], "function": "flatten", "direction": [0, 0, -1], "weight": 0.5},
+        {"cluster": 4, "function": "thin", "direction": [1, 0, 0], "weight": 0.5, "volume": "paper"}]})
+    res = generate_subgoal("column", clusters, ScriptedBackend([reply], max_retries=0))
+    assert res.ok and [m.indices for m in res.modifications] == [(0, 1, 2), (4,)]
+    assert [m.volume for m in res.modifications] == ["kept", "paper"]
+    reasons = [d["reason"] for d in res.dropped]
+    assert len(reasons) == 2 and "outside" in reasons[0] and "empty" in reasons[1]
+    paper = generate_subgoal("column", clusters, ScriptedBackend([reply], max_retries=0), SubgoalConfig(volume="paper"))
+    assert [m.volume for m in paper.modifications] == ["paper", "paper"]

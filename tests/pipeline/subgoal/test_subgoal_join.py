@@ -83,7 +83,7 @@ def test_flatten_spreads_a_ball_on_the_table_by_the_height_it_loses():
     rng = np.random.default_rng(4)
     ball = _ball(rng, (0.0, 0.0))
     ball = ball[ball[:, 2] > 0.003]  # perception crops the table's lowest millimetres
-    out = expected_effect(ball, Modification(0, "flatten", (0.0, 0.0, -1.0), 1.0))
+    out = expected_effect(ball, Modification(0, "flatten", (0.0, 0.0, -1.0), 1.0, volume="paper"))
     top0 = np.quantile(ball[:, 2], 0.9)
     top1 = np.quantile(out[:, 2], 0.9)
     spread = np.ptp(out[:, 0]) / np.ptp(ball[:, 0])
