@@ -65,6 +65,9 @@ class TrialConfig:
     oracle_candidates: int = 8
     oracle_presses: int = 8
     oracle_min_gain: float = 0.002  # relative decrease of the distance to the goal needed to act
+    # oracle only: where no single action (or squeeze and press) lowers the objective, sequences of two plans are
+    # tried from this many of the best first ones (0: greedy alone, the oracle of before 2026-12-25)
+    oracle_beam: int = 3
 
     def __post_init__(self):
         # stored configs come back from JSON with lists; keep one form so that configs compare equal
@@ -146,6 +149,8 @@ class TrialConfig:
                 or self.subgoal_actions < 1:
             raise InputError("subgoal_actions (K, the actions one sub-goal is pursued for) must be an integer of "
                              "at least 1", field="subgoal_actions", value=self.subgoal_actions)
+        if isinstance(self.oracle_beam, bool) or not isinstance(self.oracle_beam, int) or self.oracle_beam < 0:
+            raise InputError("oracle_beam must be an integer of 0 or more", field="oracle_beam", value=self.oracle_beam)
         from .sculptors import traits
 
         traits(self.source).check(self)  # what only this sculptor reads (the pipeline: its action model)

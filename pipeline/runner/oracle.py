@@ -6,8 +6,9 @@ goal file). It places one ball per occupied cell of the prior's shape (of the go
 bottom-up, then refines with grasps and presses chosen by search in the clay world: at each step it
 tries candidate actions, and each grasp followed by the press that completes it, on copies of the
 world state (snapshot / restore), and executes the plan (one action, or a squeeze and its press over
-two steps) that most lowers its objective, stopping when no candidate lowers it by
-``oracle_min_gain``. The objective (``SearchObjective``) is the Chamfer distance of the clay to the
+two steps) that most lowers its objective. Where none lowers it by ``oracle_min_gain`` it looks through a
+worse state (``lookahead``): from each of the ``oracle_beam`` best first plans, the best plan the candidates
+found there give, executed as one sequence; it stops when no sequence lowers the objective either. The objective (``SearchObjective``) is the Chamfer distance of the clay to the
 goal, raised by TOPOLOGY_WEIGHT of itself for each clay piece more than the goal has: the whole-shape
 distance barely notices a bridge between two balls, but a sculptor of a one-piece shape joins its
 parts. Grasp candidates compare the clay's run with the goal's in the slab the fingertips sweep along
@@ -358,14 +359,15 @@ def join_passes(particles: np.ndarray, goal: np.ndarray, tops: dict, cells, cfg,
 
 
 def _search(world, objective: SearchObjective, candidates, follow_up=None,
-            max_actions: int | None = None) -> tuple[list, float, float, int, bool]:
+            max_actions: int | None = None, tried_plans: list | None = None) -> tuple[list, float, float, int, bool]:
     """Try each candidate (a Grasp or Press, or a whole-shape pass: a list of them, made in order) on a copy
     of ``world``'s state; where ``follow_up(particles, action)`` gives a second action after a grasp, the
     pair too. Returns (best plan: the actions in order, its objective, the current objective, actions
     simulated, whether the best is a pass). Refused or diverging candidates are skipped (in a pass, a
     refused action); plans are compared by the objective they reach; plans of more than ``max_actions``
     (the steps left) are not tried: cut short by the step budget, a squeeze without its press leaves the
-    clay taller than it found it."""
+    clay taller than it found it. ``tried_plans``: where given, every single action and pair tried is appended
+    to it as (objective reached, plan)."""
     from pipeline.common.errors import InputError
     from pipeline.world.actions import execute, record_of
 
@@ -401,6 +403,8 @@ def _search(world, objective: SearchObjective, candidates, follow_up=None,
             continue
         tried += 1
         dist = objective(world.particles())
+        if tried_plans is not None:
+            tried_plans.append((dist, [action]))
         if dist < best_d:
             best, best_d, is_pass = [action], dist, False
         pairs = follow_up is not None and isinstance(action, Grasp) and (max_actions is None or max_actions >= 2)
@@ -410,12 +414,49 @@ def _search(world, objective: SearchObjective, candidates, follow_up=None,
                 execute(world, record_of(second))
                 tried += 1
                 dist = objective(world.particles())
+                if tried_plans is not None:
+                    tried_plans.append((dist, [action, second]))
                 if dist < best_d:
                     best, best_d, is_pass = [action, second], dist, False
             except Exception:
                 pass
         world.restore(snap)
     return best, best_d, current, tried, is_pass
+
+
+def lookahead(world, objective: SearchObjective, tried_plans: list, next_candidates, follow_up=None,
+              beam: int = 3, max_actions: int | None = None) -> tuple[list, float, int]:
+    """A sequence through a worse state: from each of the ``beam`` plans of ``tried_plans`` ((objective, plan)
+    of the greedy step, best first) that leave room for more actions, the best plan of the candidates
+    ``next_candidates(particles)`` gives there (``_search``). Returns (the best sequence, first plan then
+    second, its objective, actions simulated); ([], inf, n) when none could be tried. The world is left at
+    the state it was given (snapshot / restore)."""
+    from pipeline.world.actions import execute, record_of
+
+    snap = world.snapshot()
+    best, best_d, tried = [], math.inf, 0
+    seeds = sorted(tried_plans, key=lambda t: t[0])
+    taken = 0
+    for _, first in seeds:
+        if taken >= beam:
+            break
+        room = None if max_actions is None else max_actions - len(first)
+        if room is not None and room < 1:
+            continue
+        try:
+            for action in first:
+                execute(world, record_of(action))
+        except Exception:  # refused or diverged: not a seed
+            world.restore(snap)
+            continue
+        taken += 1
+        second, d, _, n, _ = _search(world, objective, next_candidates(world.particles()), follow_up,
+                                     max_actions=room)
+        tried += n + len(first)
+        if second and d < best_d:
+            best, best_d = list(first) + list(second), d
+        world.restore(snap)
+    return best, best_d, tried
 
 
 def oracle_cells(cfg: TrialConfig, writer: TrialWriter) -> list:
@@ -486,23 +527,40 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
             if pending:
                 details["then"] = [record_of(a) for a in pending]
             return Decision("act", action, details)
+        plate = (world.config.gripper.plate_width, world.config.gripper.plate_height)
+
+        def singles(parts, rng) -> list:
+            out: list = candidate_grasps(parts, goal, cfg.oracle_candidates, limits, rng, cells=cells, plate=plate)
+            if world.can_press:
+                out += candidate_presses(parts, goal, tops, cfg.oracle_presses, world.config, rng, cells=cells)
+            return out
+
+        left = int(cfg.max_refine_steps) - it
         with timings.stage("oracle_search"):
             rng = make_rng(cfg.seed, "oracle-candidates", it)
             parts = world.particles()
-            plate = (world.config.gripper.plate_width, world.config.gripper.plate_height)
-            candidates: list = candidate_grasps(parts, goal, cfg.oracle_candidates, limits, rng, cells=cells,
-                                                plate=plate)
-            if world.can_press:
-                candidates += candidate_presses(parts, goal, tops, cfg.oracle_presses, world.config, rng,
-                                                cells=cells)
-                if not pass_made and objective.pieces(parts) > objective.goal_pieces:
-                    candidates += join_passes(parts, goal, tops, cells, world.config, limits)
+            candidates = singles(parts, rng)
+            if world.can_press and not pass_made and objective.pieces(parts) > objective.goal_pieces:
+                candidates += join_passes(parts, goal, tops, cells, world.config, limits)
+            tried_plans: list = []
             plan, best_d, current, tried, is_pass = _search(world, objective, candidates, follow_up,
-                                                            max_actions=int(cfg.max_refine_steps) - it)
+                                                            max_actions=left, tried_plans=tried_plans)
+            sequence = False
+            if (not plan or (current - best_d) < cfg.oracle_min_gain * current) and cfg.oracle_beam > 0:
+                # no single action (or squeeze and press) helps: look through a worse state, two plans deep
+                ahead_rng = make_rng(cfg.seed, "oracle-lookahead", it)
+                seq, seq_d, n = lookahead(world, objective, tried_plans, lambda p: singles(p, ahead_rng), follow_up,
+                                          beam=int(cfg.oracle_beam), max_actions=left)
+                tried += n
+                if seq and (current - seq_d) >= cfg.oracle_min_gain * current:
+                    plan, best_d, is_pass, sequence = seq, seq_d, False, True
         if not plan or (current - best_d) < cfg.oracle_min_gain * current:
-            return Decision("done", reason=f"no candidate of {tried} lowers the search objective {current:.6f} "
-                                           f"by {cfg.oracle_min_gain:.1%}")
+            return Decision("done", reason=f"no candidate of {tried} (sequences of two through the {cfg.oracle_beam} "
+                                           f"best first actions included) lowers the search objective "
+                                           f"{current:.6f} by {cfg.oracle_min_gain:.1%}")
         details = {"objective_before": current, "objective_expected": best_d, "actions_simulated": tried}
+        if sequence:
+            details["lookahead"] = len(plan)
         if is_pass:
             details["join_pass"] = len(plan)
             pass_made = True

@@ -129,7 +129,7 @@ def restored_pursuit(writer: TrialWriter) -> dict:
             "model_goal_region": None if model_goal is None else model_goal[start.first],
             "first_before": float(by_index[first].action["cd_to_subgoal_before"]),
             "before": float(last["cd_to_subgoal_before"]), "subgoal": last.get("subgoal"),
-            "asked_at": pursuit.get("asked_at"), "obs": None}
+            "asked_at": pursuit.get("asked_at"), "obs": None, **({"then": last["then"]} if last.get("then") else {})}
 
 
 def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step=None) -> None:
@@ -143,9 +143,9 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
     from pipeline.roles.forms import PromptDoesNotFit
     from pipeline.subgoal.grasp_check import OPEN_WIDTH, PLATE, check_grasp, squeeze_whole_run
     from pipeline.subgoal.grasp_rule import grasp_for
-    from pipeline.subgoal.press_rule import press_for_flatten
+    from pipeline.subgoal.press_rule import press_after_squeeze, press_for_flatten
     from pipeline.subgoal.search import expected_stack
-    from pipeline.world.base import PRESS_BOUNDS, Press, wrap_rz
+    from pipeline.world.base import PRESS_BOUNDS, Grasp, Press, wrap_rz
     from pipeline.world.limits import clamp_grasp, world_limits
 
     from .goal import trial_goal
@@ -310,10 +310,13 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 tried.append({"grasp": grasp.to_dict(), "chosen_by": by, "reason": why})
         return out, tried
 
-    def action_for(mod, clusters, step: int, goal, model_goal) -> tuple[object, dict]:
+    def action_for(mod, clusters, step: int, goal, model_goal, pairs: bool = False) -> tuple[object, dict]:
         """The action for one modification toward the sub-goal ``goal`` (K, P, 3), or (None, why) when none can
         make the change: without the effect model the first candidate that passes the geometric check; with it,
-        the candidate the model predicts brings the clay closest to the shape, if that is closer by MIN_GAIN."""
+        the candidate the model predicts brings the clay closest to the shape, if that is closer by MIN_GAIN.
+        With ``pairs`` (a volume-kept sub-goal that may take two more actions) each squeeze is also judged with
+        the press that completes it (press_rule.press_after_squeeze); where the pair is predicted best, the
+        squeeze is made and its info holds the press as ``then`` (the pursuit's next action)."""
         out, tried = candidates_for(mod, clusters, goal, model_goal)
         if not out:
             return None, ({**tried[-1], "rejected_grasps": tried} if len(tried) > 1 else tried[-1])
@@ -339,12 +342,19 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 score = lambda a: m.score_solid(a, judging["solid"])  # noqa: E731
             else:
                 score = lambda a: m.score(a, judging["target"])  # noqa: E731
+            if pairs and rec.world.can_press:
+                region_goal = mod.region(goal)
+                out = out + [([a, press_after_squeeze(a, region_goal)],
+                              {**i, "chosen_by": f"{i['chosen_by']}, then pressed down along it "
+                                                 "(pipeline.subgoal.press_rule.press_after_squeeze)"})
+                             for a, i in out if isinstance(a, Grasp)]
             scored = []
             for action, info in out:
                 try:
                     scored.append((score(action), action, info))
                 except (InputError, SimulationDiverged) as e:
-                    tried.append({"action": action.to_dict(), "chosen_by": info["chosen_by"],
+                    first = action[0] if isinstance(action, list) else action
+                    tried.append({"action": first.to_dict(), "chosen_by": info["chosen_by"],
                                   "reason": f"the effect model could not simulate it: {e}"})
         if not scored:
             return None, {**tried[-1], "rejected_grasps": tried}
@@ -354,11 +364,17 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         if min_gain is None:
             min_gain = MIN_GAIN_SOLID if cfg.effect_target == "solid" else MIN_GAIN
         if best[0].gain < min_gain:
-            return None, {"chosen_by": best[2]["chosen_by"], "action": best[1].to_dict(),
+            first = best[1][0] if isinstance(best[1], list) else best[1]
+            return None, {"chosen_by": best[2]["chosen_by"], "action": first.to_dict(),
                           "reason": f"the effect model predicts no candidate brings the clay closer to the shape "
                                     f"(best {best[0].before * 1000:.2f} -> {best[0].after * 1000:.2f} mm)",
                           "effect_model": predictions}
-        return best[1], {**best[2], "effect_model": predictions, **({"rejected_grasps": tried} if tried else {})}
+        made = best[1]
+        extra = {"rejected_grasps": tried} if tried else {}
+        if isinstance(made, list):  # a squeeze and the press after it: the squeeze now, the press next
+            extra["then"] = made[1].to_dict()
+            made = made[0]
+        return made, {**best[2], "effect_model": predictions, **extra}
 
     def predicted_after(info: dict) -> float:
         """The effect model's predicted distance (mm) after an accepted action (the candidate it made)."""
@@ -387,6 +403,19 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         mod = replace(pursuit["mod"], cluster=idx[0] if len(idx) == 1 and not isinstance(pursuit["mod"].cluster, tuple)
                       else idx)
         d = float(chamfer(mod.region(clusters), pursuit["goal_region"])) if len(set(idx)) == len(idx) else math.inf
+        planned = pursuit.pop("then", None)
+        if planned is not None and d < math.inf:  # the press the squeeze was chosen with (judged together)
+            made = pursuit["made"] + 1
+            details = {"cluster": mod.to_dict()["cluster"], "modification": mod.to_dict(),
+                       "subgoal": pursuit["subgoal"],
+                       "subgoal_pursuit": {"action": made, "of": int(cfg.subgoal_actions),
+                                           "asked_at": pursuit["asked_at"]},
+                       "cd_to_subgoal_before": d, "rejected": [],
+                       "chosen_by": "press after the squeeze before it, judged with it "
+                                    "(pipeline.subgoal.press_rule.press_after_squeeze)",
+                       "planned": "the press the effect model judged together with the squeeze before it"}
+            pursuit.update(mod=mod, made=made, before=d, obs=obs)
+            return Decision("act", Press(**planned), details, goal_cluster=pursuit["goal_region"])
         if d >= pursuit["before"]:  # an action that left its region no closer is not asked for again at once
             unavailable.append(mod.to_dict() if len(set(idx)) == len(idx) else pursuit["mod"].to_dict())
             writer.event("modification_ineffective", iteration=it, modification=unavailable[-1],
@@ -404,7 +433,8 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         if pursuit.get("model_goal_region") is not None:
             model_goal = np.array(clusters, dtype=np.float64, copy=True)
             model_goal[idx[0]] = pursuit["model_goal_region"]
-        action, info = action_for(mod, clusters, it, goal, model_goal)
+        action, info = action_for(mod, clusters, it, goal, model_goal,
+                                  pairs=can_pair(mod, it, pursuit["made"] + 1))
         if action is None:
             writer.event("subgoal_pursuit_ended", iteration=it, modification=mod.to_dict(),
                          reason=info.get("reason"))
@@ -414,8 +444,14 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
         details = {"cluster": mod.to_dict()["cluster"], "modification": mod.to_dict(), "subgoal": pursuit["subgoal"],
                    "subgoal_pursuit": {"action": made, "of": int(cfg.subgoal_actions), "asked_at": pursuit["asked_at"]},
                    "cd_to_subgoal_before": d, "rejected": [], **info}
-        pursuit.update(mod=mod, made=made, before=d, obs=obs)
+        pursuit.update(mod=mod, made=made, before=d, obs=obs, **({"then": info["then"]} if "then" in info else {}))
         return Decision("act", action, details, goal_cluster=pursuit["goal_region"])
+
+    def can_pair(mod, it: int, action_number: int) -> bool:
+        """Whether a squeeze for ``mod`` may be judged with the press after it: a volume-kept sub-goal whose
+        pursuit and the trial's step budget both have room for the press."""
+        return (mod.volume == "kept" and mod.function != "flatten" and action_number < int(cfg.subgoal_actions)
+                and it + 1 < int(cfg.max_refine_steps))
 
     def decide(it: int, obs) -> Decision:
         nonlocal clay
@@ -454,7 +490,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             for mod in sub.modifications:
                 goal = apply_modification(clusters, mod)
                 model_goal = trained_form_goal(clusters, mod)
-                action, info = action_for(mod, clusters, it, goal, model_goal)
+                action, info = action_for(mod, clusters, it, goal, model_goal, pairs=can_pair(mod, it, 1))
                 if action is None:
                     unavailable.append(mod.to_dict())
                     rejected.append({"modification": mod.to_dict(), **info})
@@ -478,7 +514,8 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 pursuit.clear()
                 pursuit.update(mod=mod, goal_region=region_goal, made=1, first_before=before, before=before,
                                subgoal=details["subgoal"], asked_at=it, obs=obs,
-                               model_goal_region=None if model_goal is None else model_goal[mod.first])
+                               model_goal_region=None if model_goal is None else model_goal[mod.first],
+                               **({"then": info["then"]} if "then" in info else {}))
                 return Decision("act", action, details, goal_cluster=region_goal)
         return Decision("done", reason=f"the robot cannot make any of the {len(rejected)} modifications proposed "
                                        f"in {MAX_SUBGOAL_ASKS} requests", details={"rejected": rejected})

@@ -140,14 +140,16 @@ class EffectModel:
         return self._snap is not None
 
     def predict(self, action) -> np.ndarray:
-        """The model's particles (n, 3) m after ``action`` (a Grasp or a Press) from the loaded state."""
+        """The model's particles (n, 3) m after ``action`` (a Grasp or a Press, or a list of them made in order:
+        a squeeze and the press after it) from the loaded state."""
         from pipeline.world.base import Press
 
         try:  # the world is at the loaded state: load leaves it there, and every prediction returns it there
-            if isinstance(action, Press):
-                self.world.press(action)
-            else:
-                self.world.grasp(action)
+            for a in (action if isinstance(action, (list, tuple)) else [action]):
+                if isinstance(a, Press):
+                    self.world.press(a)
+                else:
+                    self.world.grasp(a)
             return self.world.particles()
         finally:
             self.world.restore(self._snap)

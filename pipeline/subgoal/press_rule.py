@@ -67,3 +67,14 @@ def press_for_flatten(clusters: np.ndarray, goal_clusters: np.ndarray, cluster: 
     x = float(np.clip(centre[0], *PRESS_BOUNDS["x"]))
     y = float(np.clip(centre[1], *PRESS_BOUNDS["y"]))
     return Press(x, y, z, rz)
+
+
+def press_after_squeeze(grasp, goal: np.ndarray) -> Press:
+    """The press that completes a squeeze toward a volume-kept sub-goal ``goal`` (P, 3) m: a squeeze makes clay
+    narrower and taller, the sub-goal is narrower and no taller, so the squeezed clay is pressed down to the
+    sub-goal's top (TOP_QUANTILE) at the grasp's (x, y) with the pads' closing axis across the grasp's (along
+    the direction the squeezed clay grew), which sends it further along (the oracle's follow-up press)."""
+    z = float(np.clip(np.quantile(np.asarray(goal, np.float64)[:, 2], TOP_QUANTILE), *PRESS_BOUNDS["z"]))
+    x = float(np.clip(grasp.x, *PRESS_BOUNDS["x"]))
+    y = float(np.clip(grasp.y, *PRESS_BOUNDS["y"]))
+    return Press(x, y, z, wrap_rz(grasp.rz + math.pi / 2))
