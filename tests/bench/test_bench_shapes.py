@@ -132,3 +132,28 @@ def test_bench_shapes_runs_one_shape_end_to_end(tmp_path):
     assert again.to_json()["figures"]["line_oracle_final_mm"] == figs["line_oracle_final_mm"]
     assert res.notes["trials_reused_n"] == 0 and again.notes["trials_reused_n"] == 3  # its batch_s is not theirs
     assert figs["line_pipeline_rule_pieces_n"]["median"] == 1 and "pipeline_model_to_rule_final_pct" in figs
+
+
+def test_summary_gives_the_least_gains_the_bumpiness_drops_and_the_pieces_a_viewer_sees():
+    """<source>_gain_min_pct and _stacked_gain_min_pct (over column, chair, pottery); the median top-view
+    bumpiness drop over the flat shapes and side-view drop over the stacked ones; the X's pieces as its
+    picture shows them beside those the simulator couples."""
+    from bench.bench_shapes import FLAT, STACKED
+
+    rows = []
+    for i, shape in enumerate(SHAPES):
+        for seed in (0, 1):
+            r = _row(shape, "oracle", seed, 5.0, 4.0 - 0.1 * i)
+            r.update(top_bump_drop_pct=10.0 * i + seed, side_bump_drop_pct=5.0 * i, coupled_pieces_n=1)
+            if shape == "X":
+                r["pieces_n"] = 3 if seed == 0 else 1  # the top view shows gaps the coupling link bridges
+            rows.append(r)
+    out = summarize_rows(rows, [0, 1])
+    gains = {sh: 100 * (1 - (4.0 - 0.1 * i) / 5.0) for i, sh in enumerate(SHAPES)}
+    assert out["oracle_gain_min_pct"] == pytest.approx(min(gains.values()))
+    assert out["oracle_stacked_gain_min_pct"] == pytest.approx(min(gains[s] for s in STACKED))
+    top = [10.0 * SHAPES.index(s) + 0.5 for s in FLAT]
+    side = [5.0 * SHAPES.index(s) for s in STACKED]
+    assert out["oracle_top_bump_drop_median_pct"] == pytest.approx(float(np.median(top)))
+    assert out["oracle_side_bump_drop_median_pct"] == pytest.approx(float(np.median(side)))
+    assert out["x_pieces_oracle_n"] == 2.0 and out["x_coupled_pieces_oracle_n"] == 1.0

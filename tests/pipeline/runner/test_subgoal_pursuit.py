@@ -15,9 +15,11 @@ import pytest
 from pipeline.cli.main import main
 from pipeline.common.io import read_json, read_jsonl
 from pipeline.runner import TrialConfig
+from pipeline.runner import pipeline_sculptor
 from pipeline.runner.trial import config_of_trial, run_trial
 from pipeline.trial import TrialReader
 
+RULE_BACKEND = pipeline_sculptor.make_backend_for  # the trial's own reasoner (the pursued fixture scripts it)
 WHOLE_FLATTEN = json.dumps({"done": False, "reason": "scripted: flatten the whole shape",
                             "modifications": [{"cluster": list(range(10)), "function": "flatten",
                                                "direction": [0, 0, -1], "weight": 1.0}]})
@@ -152,3 +154,18 @@ def test_bad_subgoal_settings_exit_2_with_one_line_and_write_nothing(tmp_path, c
     err = capsys.readouterr().err.strip()
     assert rc == 2 and field in err and len(err.splitlines()) == 1
     assert not out.exists()
+
+
+def test_a_squeeze_judged_with_its_press_is_followed_by_that_press(tmp_path, monkeypatch):
+    """With the effect model, a volume-kept lengthening's squeeze is judged together with the press that
+    completes it; the pair the model predicts best is made over two steps of one pursuit, the press as
+    planned (the first step records it as "then")."""
+    monkeypatch.setattr(pipeline_sculptor, "make_backend_for", RULE_BACKEND)  # the rule reasoner's own sub-goals
+    meta = run_trial(_cfg(effect_model=True, max_refine_steps=2), tmp_path / "pair")
+    assert meta["status"] == "done", meta.get("reason")
+    first, second = [s.action for s in TrialReader(tmp_path / "pair").steps()[4:]]
+    assert first["kind"] == "grasp" and "then pressed down along it" in first["chosen_by"]
+    assert second["kind"] == "press" and {k: pytest.approx(v) for k, v in first["then"].items()} == second["press"]
+    assert second["subgoal_pursuit"] == {"action": 2, "of": 3, "asked_at": 0} and "planned" in second
+    judged = [p for p in first["effect_model"] if "then pressed" in p["chosen_by"]]
+    assert judged and min(p["after_mm"] for p in first["effect_model"]) == min(p["after_mm"] for p in judged)
