@@ -68,6 +68,9 @@ class TrialConfig:
     # oracle only: where no single action (or squeeze and press) lowers the objective, sequences of two plans are
     # tried from this many of the best first ones (0: greedy alone, the oracle of before 2026-12-25)
     oracle_beam: int = 3
+    # oracle only: the weight of the height-map term of its objective (pipeline.runner.oracle.SearchObjective: the
+    # clay's top as seen from above against the goal's); 0: the whole-shape distance alone
+    oracle_surface_weight: float = 0.0
 
     def __post_init__(self):
         # stored configs come back from JSON with lists; keep one form so that configs compare equal
@@ -149,6 +152,9 @@ class TrialConfig:
                 or self.subgoal_actions < 1:
             raise InputError("subgoal_actions (K, the actions one sub-goal is pursued for) must be an integer of "
                              "at least 1", field="subgoal_actions", value=self.subgoal_actions)
+        if not 0.0 <= float(self.oracle_surface_weight) <= 10.0:
+            raise InputError("oracle_surface_weight must be in [0, 10]", field="oracle_surface_weight",
+                             value=self.oracle_surface_weight)
         if isinstance(self.oracle_beam, bool) or not isinstance(self.oracle_beam, int) or self.oracle_beam < 0:
             raise InputError("oracle_beam must be an integer of 0 or more", field="oracle_beam", value=self.oracle_beam)
         from .sculptors import traits

@@ -48,6 +48,7 @@ FLATTEN = (0.9, 0.8)  # where the goal is as wide as the clay: fingertip distanc
 MIN_BAND, MIN_GAP = 0.0025, 0.003  # metres: run_width's least band about the axis and largest gap
 GOAL_MARGIN = 0.97  # the goal is "narrower" where its width is under this share of the clay's
 PRESS_TURNS = 4  # pad rotations tried at each centre: every 45 degrees
+SURFACE_BIN = 0.002  # m, x-y bins of the search objective's height maps
 HEIGHT_BIN = 0.0025  # m, x-y bins of the goal's height map
 PRESS_EXCESS_MIN = 0.001  # m: a press is tried where clay stands at least this far above the goal's top
 PROTECT = 0.003  # m: where the goal under the pad is taller than its median top by more, press to its highest
@@ -74,17 +75,35 @@ def goal_distance(particles: np.ndarray, goal: np.ndarray, seed: int = 0) -> flo
     return float(chamfer(_subsample(particles, SEARCH_POINTS, rng), _subsample(goal, SEARCH_POINTS, rng)))
 
 
-class SearchObjective:
-    """What the oracle's search lowers: goal_distance * (1 + TOPOLOGY_WEIGHT * extra pieces), where extra
-    pieces are the clay's pieces (pipeline.geometry.pieces with the world's coupling link,
-    pipeline.world.coupling: clay the simulator moves as one body is one piece; fragments under a tenth
-    of a ball ignored) beyond the goal's own (parts under GOAL_MIN_SHARE of its points ignored)."""
+def height_map(points: np.ndarray, origin: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(shape) the highest z of ``points`` (N, 3) m per SURFACE_BIN x-y bin from ``origin`` (2,), 0 where none."""
+    p = np.asarray(points, np.float64)
+    ij = np.floor((p[:, :2] - origin) / SURFACE_BIN).astype(int)
+    keep = (ij >= 0).all(1) & (ij[:, 0] < shape[0]) & (ij[:, 1] < shape[1])
+    out = np.zeros(shape)
+    np.maximum.at(out, (ij[keep, 0], ij[keep, 1]), np.maximum(p[keep, 2], 0.0))
+    return out
 
-    def __init__(self, goal: np.ndarray, world_config, seed: int = 0):
+
+class SearchObjective:
+    """What the oracle's search lowers: (goal_distance + surface_weight * the RMS difference of the clay's and
+    the goal's height maps seen from above, over the bins either covers) * (1 + TOPOLOGY_WEIGHT * extra
+    pieces), where extra pieces are the clay's pieces (pipeline.geometry.pieces with the world's coupling
+    link, pipeline.world.coupling: clay the simulator moves as one body is one piece; fragments under a
+    tenth of a ball ignored) beyond the goal's own (parts under GOAL_MIN_SHARE of its points ignored). The
+    height-map term is what a viewer sees from above: the whole-shape distance barely notices a ball's dome
+    and the valley beside it, the height map does (a sculptor smooths the surface, not only the volume)."""
+
+    def __init__(self, goal: np.ndarray, world_config, seed: int = 0, surface_weight: float = 0.0):
         from pipeline.geometry.pieces import count_pieces
         from pipeline.world.coupling import coupling_link
 
         self.goal, self.seed = np.asarray(goal, np.float64), seed
+        self.surface_weight = float(surface_weight)
+        margin = 0.02  # m around the goal's footprint: clay spread beyond it still counts
+        self.origin = self.goal[:, :2].min(0) - margin
+        self.shape = tuple(int(v) for v in np.ceil((self.goal[:, :2].max(0) + margin - self.origin) / SURFACE_BIN))
+        self.goal_map = height_map(self.goal, self.origin, self.shape)
         self.link = coupling_link(world_config)
         self.min_points = max(1, round(0.1 * world_config.particles_per_ball))
         # the goal's stray samples (a pyramid's goal has a dozen single points a link apart) are no pieces
@@ -95,9 +114,18 @@ class SearchObjective:
 
         return count_pieces(particles, self.link, self.min_points)
 
+    def surface(self, particles: np.ndarray) -> float:
+        """RMS (m) of the clay's height map minus the goal's over the bins either covers."""
+        clay = height_map(particles, self.origin, self.shape)
+        covered = (clay > 0) | (self.goal_map > 0)
+        return float(np.sqrt(np.mean((clay - self.goal_map)[covered] ** 2))) if covered.any() else 0.0
+
     def __call__(self, particles: np.ndarray) -> float:
         extra = max(0, self.pieces(particles) - self.goal_pieces)
-        return goal_distance(particles, self.goal, self.seed) * (1.0 + TOPOLOGY_WEIGHT * extra)
+        d = goal_distance(particles, self.goal, self.seed)
+        if self.surface_weight > 0:
+            d += self.surface_weight * self.surface(particles)
+        return d * (1.0 + TOPOLOGY_WEIGHT * extra)
 
 
 def point_spacing(points: np.ndarray) -> float:
@@ -512,7 +540,8 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
         raise TrialFailed(f"the oracle searches on copies of a simulated world; {type(world).__name__} has no "
                           "snapshot/restore/particles (record a person's captures with `sculpt import` instead)")
     limits = world_limits(world)
-    objective = SearchObjective(goal, world.config, cfg.seed) if cfg.max_refine_steps > 0 else None
+    objective = (SearchObjective(goal, world.config, cfg.seed, surface_weight=cfg.oracle_surface_weight)
+                 if cfg.max_refine_steps > 0 else None)
     tops = goal_tops(goal)
     follow_up = (lambda parts, g: follow_up_press(parts, tops, g, world.config)) if world.can_press else None
     steps = TrialReader(writer.root).steps()

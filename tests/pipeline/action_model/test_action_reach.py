@@ -45,7 +45,7 @@ def _trial(tmp_path: Path, after: np.ndarray, from_previous=None, chosen_by="act
     before = _clusters(np.random.default_rng(0))
     _step(root, 0, {"kind": "place"}, before)
     _step(root, 1, {"kind": "grasp", "modification": mod, "chosen_by": chosen_by}, after, from_previous)
-    m = Modification.from_dict(mod)
+    m = Modification.from_record(mod)
     goal = apply_modification(before, m)[m.cluster]
     now = m.cluster if from_previous is None else int(np.asarray(from_previous)[m.cluster])
     event = {"kind": "refine", "iteration": 0, "outcome": "grasp", "step": 1, "cluster": m.cluster,
@@ -59,7 +59,7 @@ def _trial(tmp_path: Path, after: np.ndarray, from_previous=None, chosen_by="act
 def test_an_action_that_makes_its_subgoal_moved_all_the_way(tmp_path):
     before = _clusters(np.random.default_rng(0))
     after = before.copy()
-    after[1] = apply_modification(before, Modification.from_dict(LENGTHEN))[1]
+    after[1] = apply_modification(before, Modification.from_record(LENGTHEN))[1]
     root, _, _ = _trial(tmp_path, after)
     (r,) = trial_reach(root)
     assert r["moved"] and r["closer_pct"] == pytest.approx(100.0)
@@ -81,7 +81,7 @@ def test_an_action_that_changes_nothing_did_not_move(tmp_path):
 def test_the_after_cluster_is_found_through_the_warm_started_permutation(tmp_path):
     before = _clusters(np.random.default_rng(0))
     made = before.copy()
-    made[1] = apply_modification(before, Modification.from_dict(LENGTHEN))[1]
+    made[1] = apply_modification(before, Modification.from_record(LENGTHEN))[1]
     perm = [2, 0, 1]  # previous cluster k is now cluster perm[k]
     after = np.empty_like(made)
     for k, now in enumerate(perm):
@@ -230,7 +230,7 @@ def test_cli_reach_writes_the_report(tmp_path, capsys):
 
     before = _clusters(np.random.default_rng(0))
     after = before.copy()
-    after[1] = apply_modification(before, Modification.from_dict(LENGTHEN))[1]
+    after[1] = apply_modification(before, Modification.from_record(LENGTHEN))[1]
     root, _, _ = _trial(tmp_path, after)
     assert main(["train", "reach", str(root), "--out", str(tmp_path / "out")]) == 0
     printed = json.loads(capsys.readouterr().out)

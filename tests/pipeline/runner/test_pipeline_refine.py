@@ -25,14 +25,18 @@ THIN = json.dumps({"done": False, "reason": "scripted: thin the bottom cluster a
 
 
 def _cfg(checkpoint: str, **kw) -> TrialConfig:
+    """A line trial at `ci`; on the paper's sub-goal forms, one action per sub-goal, as these tests were written
+    for (the volume-kept forms, regions and pursuits: test_subgoal_pursuit.py)."""
     base = dict(prompt="line", seed=0, preset="ci", source="pipeline", action_model=checkpoint,
-                max_refine_steps=2, render_cameras=("iso",))
+                max_refine_steps=2, render_cameras=("iso",), subgoal_volume="paper", subgoal_actions=1)
     return TrialConfig(**{**base, **kw})
 
 
 # --- the rule reasoner's pipeline refines 'line' with presses, and goal.ply is written ---------------
 @pytest.fixture(scope="module")
 def line_trial(tmp_path_factory, checkpoint) -> Path:
+    """A line trial of two refinement actions on the paper's sub-goal forms, one action per sub-goal (the
+    reach tools' and the bench's scenario; the volume-kept forms and pursuits: test_subgoal_pursuit.py)."""
     out = tmp_path_factory.mktemp("pipeline") / "line"
     meta = run_trial(_cfg(checkpoint), out)
     assert meta["status"] == "done", meta["reason"]
