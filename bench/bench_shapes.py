@@ -81,11 +81,12 @@ def picture_pieces_of(reader) -> int | None:
     from PIL import Image
 
     from pipeline.geometry.surface import picture_pieces
+    from pipeline.world.render import clay_mask
 
     tops = {px: path for (camera, px), path in reader.final_images().items() if camera == "top"}
     if not tops:
         return None
-    return picture_pieces(np.asarray(Image.open(tops[max(tops)]).convert("RGB")))
+    return picture_pieces(clay_mask(np.asarray(Image.open(tops[max(tops)]).convert("RGB"))))
 
 
 def surface_figures(placed, final, spacing: float) -> dict:

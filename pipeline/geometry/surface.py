@@ -12,8 +12,8 @@ differs is the domes and the valleys between them). Placed balls of 15 mm read a
 smooth slab under one.
 
 Pieces in a picture (``picture_pieces``): connected regions (4-connected: background pixels between
-lumps are a gap) of the pixels that read as clay (pipeline.world.render.clay_mask), counting regions of
-at least MIN_PIECE_SHARE of the clay's pixels.
+lumps are a gap) of the pixels that read as clay (the mask pipeline.world.render.clay_mask makes of the
+picture), counting regions of at least MIN_PIECE_SHARE of the clay's pixels.
 """
 
 from __future__ import annotations
@@ -98,13 +98,12 @@ def side_bumpiness(points, spacing: float | None = None) -> float:
     return float(np.mean(out))
 
 
-def picture_pieces(image: np.ndarray, min_share: float = MIN_PIECE_SHARE) -> int:
-    """Pieces of clay in a picture (H, W, 3) uint8 (module docstring)."""
+def picture_pieces(mask: np.ndarray, min_share: float = MIN_PIECE_SHARE) -> int:
+    """Pieces of clay in a picture, given as its (H, W) bool mask of the pixels that read as clay
+    (pipeline.world.render.clay_mask of the image) (module docstring)."""
     from scipy import ndimage
 
-    from pipeline.world.render import clay_mask
-
-    mask = clay_mask(np.asarray(image))
+    mask = np.asarray(mask, bool)
     if not mask.any():
         return 0
     labels, n = ndimage.label(mask)  # 4-connected: a background pixel between two lumps parts them

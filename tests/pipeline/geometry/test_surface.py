@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from pipeline.geometry.surface import picture_pieces, side_bumpiness, top_bumpiness
+from pipeline.world.render import clay_mask
 from pipeline.perception.synthetic import balls_particles
 
 
@@ -41,9 +42,9 @@ def test_picture_pieces_count_clay_regions_parted_by_background():
     clay = np.array([190, 100, 70], np.uint8)
     img[10:30, 10:30] = clay
     img[10:30, 31:50] = clay  # one background column between them: two pieces
-    assert picture_pieces(img) == 2
+    assert picture_pieces(clay_mask(img)) == 2
     img[20, 30] = clay  # a bridge of clay pixels joins them
-    assert picture_pieces(img) == 1
+    assert picture_pieces(clay_mask(img)) == 1
     img[60, 60] = clay  # a speck under the share that counts
-    assert picture_pieces(img) == 1
-    assert picture_pieces(np.full((8, 8, 3), 230, np.uint8)) == 0
+    assert picture_pieces(clay_mask(img)) == 1
+    assert picture_pieces(np.zeros((8, 8), bool)) == 0

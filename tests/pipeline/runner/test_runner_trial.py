@@ -9,7 +9,6 @@ modification, which the simulator's press executes), so that every test knows wh
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -22,6 +21,7 @@ from pipeline.common.io import read_json, read_jsonl
 from pipeline.runner import TrialConfig
 from pipeline.runner.trial import config_of_trial, run_trial
 from pipeline.trial import TrialReader
+import trial_digest as trial_digest_helpers
 
 FLATTEN = json.dumps({"done": False, "reason": "scripted: flatten the bottom cluster",
                       "modifications": [{"cluster": 0, "function": "flatten", "direction": [0, 0, 1],
@@ -81,33 +81,9 @@ def test_oracle_trial_directory_is_complete(oracle_trial):
 
 
 # --- resume after a kill equals the uninterrupted trial ------------------------------------------
-class Killed(BaseException):
-    """Stands for SIGKILL: not an Exception, so the runner records nothing (as after a real kill)."""
-
-
-def _untimed(obj):
-    """A JSON value without its wall-time fields ('seconds'), the one thing a seed does not fix."""
-    if isinstance(obj, dict):
-        return {k: _untimed(v) for k, v in obj.items() if k != "seconds"}
-    if isinstance(obj, list):
-        return [_untimed(v) for v in obj]
-    return obj
-
-
-def _digest(trial: Path) -> dict:
-    """Everything a trial wrote that its seed decides: clouds, clusters, actions, plan, images (bytes); not the
-    writer's lock, which holds its pid."""
-    out = {}
-    for p in sorted(trial.rglob("*")):
-        rel = p.relative_to(trial).as_posix()
-        if not p.is_file() or p.name in (".complete", ".lock") or rel.startswith(("trial.json", "events.jsonl",
-                                                                                  "llm_cache")):
-            continue
-        if p.suffix == ".json":
-            out[rel] = json.dumps(_untimed(read_json(p)), sort_keys=True)
-        else:
-            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
+Killed = trial_digest_helpers.Killed
+_untimed = trial_digest_helpers.untimed
+_digest = trial_digest_helpers.trial_digest
 
 
 @pytest.mark.parametrize("effect_model", [False, True])

@@ -5,19 +5,19 @@ reason while the trial goes on."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import pytest
 
 from pipeline.cli.main import main
-from pipeline.common.io import read_json, read_jsonl
+from pipeline.common.io import read_jsonl
 from pipeline.runner import TrialConfig
 from pipeline.runner import pipeline_sculptor
 from pipeline.runner.trial import config_of_trial, run_trial
 from pipeline.trial import TrialReader
+from trial_digest import Killed
+from trial_digest import trial_digest as _digest
 
 RULE_BACKEND = pipeline_sculptor.make_backend_for  # the trial's own reasoner (the pursued fixture scripts it)
 WHOLE_FLATTEN = json.dumps({"done": False, "reason": "scripted: flatten the whole shape",
@@ -29,30 +29,6 @@ def _cfg(**kw) -> TrialConfig:
     base = TrialConfig(prompt="line", seed=0, preset="ci", source="pipeline", grasps="rule", press_source="rule",
                        effect_model=False, max_refine_steps=3, render_cameras=("iso",))
     return replace(base, **kw)
-
-
-class Killed(BaseException):
-    """Stands for SIGKILL: not an Exception, so the runner records nothing."""
-
-
-def _untimed(obj):
-    if isinstance(obj, dict):
-        return {k: _untimed(v) for k, v in obj.items() if k != "seconds"}
-    if isinstance(obj, list):
-        return [_untimed(v) for v in obj]
-    return obj
-
-
-def _digest(trial: Path) -> dict:
-    out = {}
-    for p in sorted(trial.rglob("*")):
-        rel = p.relative_to(trial).as_posix()
-        if not p.is_file() or p.name in (".complete", ".lock") or rel.startswith(("trial.json", "events.jsonl",
-                                                                                  "llm_cache")):
-            continue
-        out[rel] = (json.dumps(_untimed(read_json(p)), sort_keys=True) if p.suffix == ".json"
-                    else hashlib.sha256(p.read_bytes()).hexdigest())
-    return out
 
 
 @pytest.fixture(scope="module")
