@@ -55,6 +55,11 @@ class TrialConfig:
     # pipeline: actions one sub-goal is pursued for at most (K), the clay perceived again after each, before the
     # reasoner is asked again (1: a new sub-goal after every action)
     subgoal_actions: int = 3
+    # pipeline, with the effect model: where the reasoner says done or nothing it proposes can be made, a flatten
+    # of each of this many clusters standing highest is tried, the first predicted to help made (0, the default:
+    # refinement ends; at `ci`, seed 0, 4 took the pyramid from 4.9% to 0.5% closer and the airplane from 5.9% to
+    # 1.6% in 24 actions each: the effect model's predicted gains of these presses are not the clay's)
+    own_presses: int = 0
     goal_file: str | None = None  # a user's goal cloud (.ply/.npy/.npz) for goal.ply instead of the smooth goal
     max_refine_steps: int = 24  # refinement actions (grasps and presses) at most; the sculptor may say done earlier
     max_failed_subgoals: int = 2  # sub-goal requests that fail every retry before the trial fails
@@ -155,6 +160,8 @@ class TrialConfig:
         if not 0.0 <= float(self.oracle_surface_weight) <= 10.0:
             raise InputError("oracle_surface_weight must be in [0, 10]", field="oracle_surface_weight",
                              value=self.oracle_surface_weight)
+        if isinstance(self.own_presses, bool) or not isinstance(self.own_presses, int) or self.own_presses < 0:
+            raise InputError("own_presses must be an integer of 0 or more", field="own_presses", value=self.own_presses)
         if isinstance(self.oracle_beam, bool) or not isinstance(self.oracle_beam, int) or self.oracle_beam < 0:
             raise InputError("oracle_beam must be an integer of 0 or more", field="oracle_beam", value=self.oracle_beam)
         from .sculptors import traits

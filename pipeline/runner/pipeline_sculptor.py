@@ -485,7 +485,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 continue
             if sub.done or not sub.modifications:
                 why = sub.reply.get("answer_reason") or "no modification proposed"
-                return Decision("done", reason=why, details={"rejected": rejected})
+                return own_press(it, obs, clusters, rejected, why)
             made = []  # (modification, action, info, goal, model goal) the robot can make, in the answer's order
             for mod in sub.modifications:
                 goal = apply_modification(clusters, mod)
@@ -505,19 +505,48 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 if len(made) > 1:
                     info = {**info, "chosen_among": [{"modification": m.to_dict(), "predicted_after_mm":
                                                       predicted_after(i)} for m, _, i, *_ in made]}
-                region_goal = mod.region(goal)
-                before = float(chamfer(mod.region(clusters), region_goal))
-                details = {"cluster": mod.to_dict()["cluster"], "modification": mod.to_dict(),
-                           "subgoal": sub.to_dict(),
-                           "subgoal_pursuit": {"action": 1, "of": int(cfg.subgoal_actions), "asked_at": it},
-                           "cd_to_subgoal_before": before, "rejected": rejected, **info}
-                pursuit.clear()
-                pursuit.update(mod=mod, goal_region=region_goal, made=1, first_before=before, before=before,
-                               subgoal=details["subgoal"], asked_at=it, obs=obs,
-                               model_goal_region=None if model_goal is None else model_goal[mod.first],
-                               **({"then": info["then"]} if "then" in info else {}))
-                return Decision("act", action, details, goal_cluster=region_goal)
-        return Decision("done", reason=f"the robot cannot make any of the {len(rejected)} modifications proposed "
-                                       f"in {MAX_SUBGOAL_ASKS} requests", details={"rejected": rejected})
+                return start_pursuit(it, obs, clusters, mod, action, info, goal, model_goal, sub.to_dict(), rejected)
+        return own_press(it, obs, clusters, rejected, f"the robot cannot make any of the {len(rejected)} modifications "
+                                                      f"proposed in {MAX_SUBGOAL_ASKS} requests")
+
+    def start_pursuit(it, obs, clusters, mod, action, info, goal, model_goal, subgoal: dict, rejected) -> Decision:
+        """Act on a new sub-goal (its first action) and begin its pursuit."""
+        region_goal = mod.region(goal)
+        before = float(chamfer(mod.region(clusters), region_goal))
+        details = {"cluster": mod.to_dict()["cluster"], "modification": mod.to_dict(), "subgoal": subgoal,
+                   "subgoal_pursuit": {"action": 1, "of": int(cfg.subgoal_actions), "asked_at": it},
+                   "cd_to_subgoal_before": before, "rejected": rejected, **info}
+        pursuit.clear()
+        pursuit.update(mod=mod, goal_region=region_goal, made=1, first_before=before, before=before,
+                       subgoal=subgoal, asked_at=it, obs=obs,
+                       model_goal_region=None if model_goal is None else model_goal[mod.first],
+                       **({"then": info["then"]} if "then" in info else {}))
+        return Decision("act", action, details, goal_cluster=region_goal)
+
+    def own_press(it, obs, clusters, rejected, why: str) -> Decision:
+        """Where the reasoner says done or nothing it proposed can be made: the pipeline's own candidates, a
+        flatten of each of the ``cfg.own_presses`` clusters standing highest, judged by the effect model; the
+        first it predicts brings the clay closer is made, else refinement ends (``why``)."""
+        from pipeline.geometry.modify import Modification
+        from pipeline.subgoal.search import top_height
+
+        if cfg.own_presses < 1 or not rec.world.can_press or not model_judges():
+            return Decision("done", reason=why, details={"rejected": rejected})
+        order = sorted(range(len(clusters)), key=lambda c: -top_height(clusters[c]))[: int(cfg.own_presses)]
+        tried = []
+        for c in order:
+            mod = Modification(c, "flatten", (0.0, 0.0, -1.0), 1.0, volume=cfg.subgoal_volume)
+            goal = apply_modification(clusters, mod)
+            model_goal = trained_form_goal(clusters, mod)
+            action, info = action_for(mod, clusters, it, goal, model_goal)
+            if action is not None:
+                subgoal = {"own": f"the pipeline's own press ({why}): the cluster standing highest of the "
+                                  f"{len(order)} tried that the effect model predicts closer to the shape",
+                           "modifications": [mod.to_dict()]}
+                return start_pursuit(it, obs, clusters, mod, action, info, goal, model_goal, subgoal,
+                                     rejected + tried)
+            tried.append({"modification": mod.to_dict(), **info})
+        return Decision("done", reason=f"{why}; and no press of the {len(order)} highest clusters is predicted to "
+                                       "bring the clay closer", details={"rejected": rejected + tried})
 
     refine_stage(cfg, writer, rec, decide, on_step)

@@ -97,7 +97,7 @@ def unused_fields(source: str) -> set[str]:
 @register_sculptor("pipeline", SculptorTraits(
     own_fields=("llm", "llm_options", "llm_fallback", "action_model", "grasps", "effect_model", "press_source",
                 "press_model", "subgoal_choice", "effect_target",
-                "effect_min_gain", "subgoal_volume", "subgoal_actions"), uses_llm=True,
+                "effect_min_gain", "subgoal_volume", "subgoal_actions", "own_presses"), uses_llm=True,
     plans_from_prior=lambda cfg: cfg.llm == "rule", check=_check_pipeline))
 def _pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step: OnStep | None = None) -> None:
     """The paper's method (pipeline_sculptor.sculpt_pipeline)."""
