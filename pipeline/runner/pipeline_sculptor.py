@@ -422,7 +422,9 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                          reason="its action left the cluster no closer to the sub-goal")
             pursuit.clear()
             return None
-        if pursuit["made"] >= int(cfg.subgoal_actions) or d <= SUBGOAL_REACHED * pursuit["first_before"]:
+        # the paper's one-axis forms are one action each (the paper's loop; the join pass squeezes each ball once)
+        if (pursuit["made"] >= int(cfg.subgoal_actions) or d <= SUBGOAL_REACHED * pursuit["first_before"]
+                or mod.volume == "paper"):
             pursuit.clear()
             return None
         goal = np.array(clusters, dtype=np.float64, copy=True)

@@ -145,3 +145,17 @@ def test_a_squeeze_judged_with_its_press_is_followed_by_that_press(tmp_path, mon
     assert second["subgoal_pursuit"] == {"action": 2, "of": 3, "asked_at": 0} and "planned" in second
     judged = [p for p in first["effect_model"] if "then pressed" in p["chosen_by"]]
     assert judged and min(p["after_mm"] for p in first["effect_model"]) == min(p["after_mm"] for p in judged)
+
+
+def test_the_papers_forms_are_one_action_each(script_subgoals, tmp_path):
+    """A sub-goal in the paper's one-axis form is made by one action, as in the paper (the join pass squeezes
+    each ball once); the reasoner is asked again after it."""
+    flat = json.dumps({"done": False, "reason": "scripted", "modifications": [
+        {"cluster": 0, "function": "flatten", "direction": [0, 0, -1], "weight": 1.0, "volume": "paper"}]})
+    made = script_subgoals(flat)
+    meta = run_trial(_cfg(max_refine_steps=2), tmp_path / "paper")
+    assert meta["status"] == "done", meta.get("reason")
+    steps = [s for s in TrialReader(tmp_path / "paper").steps() if s.action.get("phase") == "refinement"]
+    assert [s.action["subgoal_pursuit"]["action"] for s in steps] == [1, 1]
+    assert [s.action["modification"]["volume"] for s in steps] == ["paper", "paper"]
+    assert len(made[-1].requests) == 2
