@@ -76,6 +76,8 @@ class TrialConfig:
     # oracle only: the weight of the height-map term of its objective (pipeline.runner.oracle.SearchObjective: the
     # clay's top as seen from above against the goal's); 0: the whole-shape distance alone
     oracle_surface_weight: float = 0.0
+    # oracle only: also try presses at the seams between neighbouring cells (pipeline.runner.oracle.seam_centres)
+    oracle_seam_presses: bool = False
 
     def __post_init__(self):
         # stored configs come back from JSON with lists; keep one form so that configs compare equal

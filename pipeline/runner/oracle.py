@@ -327,15 +327,34 @@ def press_to_goal(particles: np.ndarray, tops: dict, x: float, y: float, rz: flo
     return Press(x, y, z, probe.rz), float(excess.sum()) * len(goal_z) / len(bins)
 
 
+def seam_centres(cells) -> list[np.ndarray]:
+    """The midpoints (3,) m between the centres of neighbouring cells of ``cells`` in one layer (side by side or
+    diagonal): where two placed balls meet, the valley a viewer sees between them."""
+    from pipeline.world.base import cell_center
+
+    occupied = {tuple(int(v) for v in c) for c in cells or []}
+    out, seen = [], set()
+    for i, j, k in sorted(occupied):
+        for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            other = (i + di, j + dj, k)
+            if other in occupied and ((i, j, k), other) not in seen:
+                seen.add(((i, j, k), other))
+                out.append(0.5 * (np.asarray(cell_center((i, j, k)), np.float64)
+                                  + np.asarray(cell_center(other), np.float64)))
+    return out
+
+
 def candidate_presses(particles: np.ndarray, goal: np.ndarray, tops: dict, n: int, cfg,
-                      rng: np.random.Generator, cells=None) -> list[Press]:
+                      rng: np.random.Generator, cells=None, seams: bool = False) -> list[Press]:
     """Up to ``n`` presses that bring clay standing above the goal down to the goal's top (``tops``, its
     height map: goal_tops), most promising first, the centres in turns: ``press_to_goal`` at each centre
-    (``candidate_centres``) and PRESS_TURNS pad rotations (the pads' footprint is
-    pipeline.world.gripper.under_pad's of the world config ``cfg``)."""
+    (``candidate_centres``, and with ``seams`` the seams between neighbouring cells: ``seam_centres``) and
+    PRESS_TURNS pad rotations (the pads' footprint is pipeline.world.gripper.under_pad's of the world config
+    ``cfg``)."""
     pts = np.asarray(particles, np.float64)
     scored: list[tuple[float, Press]] = []
-    for c in candidate_centres(pts, goal, cells):
+    centres = candidate_centres(pts, goal, cells) + (seam_centres(cells) if seams else [])
+    for c in centres:
         for k in range(PRESS_TURNS):
             found = press_to_goal(pts, tops, float(c[0]), float(c[1]), -math.pi / 2 + k * math.pi / PRESS_TURNS, cfg)
             if found is not None:
@@ -561,7 +580,8 @@ def sculpt_oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_st
         def singles(parts, rng) -> list:
             out: list = candidate_grasps(parts, goal, cfg.oracle_candidates, limits, rng, cells=cells, plate=plate)
             if world.can_press:
-                out += candidate_presses(parts, goal, tops, cfg.oracle_presses, world.config, rng, cells=cells)
+                out += candidate_presses(parts, goal, tops, cfg.oracle_presses, world.config, rng, cells=cells,
+                                         seams=cfg.oracle_seam_presses)
             return out
 
         left = int(cfg.max_refine_steps) - it

@@ -108,7 +108,7 @@ def _pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step: 
 
 @register_sculptor("oracle", SculptorTraits(
     own_fields=("oracle_candidates", "oracle_presses", "oracle_min_gain", "oracle_beam",
-                "oracle_surface_weight"),
+                "oracle_surface_weight", "oracle_seam_presses"),
     plans_from_prior=lambda cfg: not cfg.goal_file))  # its 3D goal: the template's, unless a goal file is given
 def _oracle(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_step: OnStep | None = None) -> None:
     """The oracle, given the explicit 3D goal (oracle.sculpt_oracle)."""

@@ -55,3 +55,17 @@ def test_the_lookahead_respects_the_steps_left():
     plans = [(11.0, [SQUEEZE])]
     assert lookahead(world, objective, plans, lambda parts: [PRESS], beam=1, max_actions=1)[0] == []
     assert lookahead(world, objective, plans, lambda parts: [PRESS], beam=1, max_actions=2)[0] == [SQUEEZE, PRESS]
+
+
+def test_seams_lie_between_neighbouring_cells_of_one_layer():
+    from pipeline.runner.oracle import seam_centres
+    from pipeline.world.base import cell_center
+
+    cells = [(1, 1, 0), (2, 1, 0), (2, 2, 0), (1, 1, 1), (4, 4, 0)]
+    seams = seam_centres(cells)
+    mid = lambda a, b: 0.5 * (np.asarray(cell_center(a)) + np.asarray(cell_center(b)))  # noqa: E731
+    want = [mid((1, 1, 0), (2, 1, 0)), mid((1, 1, 0), (2, 2, 0)), mid((2, 1, 0), (2, 2, 0))]
+    assert len(seams) == 3
+    for w in want:
+        assert any(np.allclose(s, w) for s in seams)
+    assert seam_centres([(0, 0, 0)]) == [] and seam_centres(None) == []
