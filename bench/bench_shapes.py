@@ -148,11 +148,10 @@ def measure_trial(trial: str | Path) -> dict:
     final = chamfer(parts, goal)
     pieces = count_pieces(parts, coupling_link(world.config), min_points=max(1, round(MIN_PIECE_BALLS * world.config.particles_per_ball)))
     chosen = [str(s.action.get("chosen_by") or "") for s in steps if s.action.get("kind") == "grasp"]
-    spacing = float(world.config.particle_volume) ** (1.0 / 3.0)
     seen = picture_pieces_of(reader)
     return {"placed_mm": placed * 1000, "final_mm": final * 1000, "gain_pct": 100.0 * (1.0 - final / placed),
             "coupled_pieces_n": pieces, "pieces_n": seen if seen is not None else pieces,
-            **surface_figures(placed_particles, parts, spacing), "actions_n": len(actions) - n_place,
+            **surface_figures(placed_particles, parts, world.config.particle_spacing), "actions_n": len(actions) - n_place,
             "model_grasps_n": sum(c.startswith("action model") for c in chosen),
             "rule_grasps_n": sum(c.startswith("grasp rule") for c in chosen),
             "presses_n": sum(a["kind"] == "press" for a in actions),

@@ -323,16 +323,18 @@ def apply_modification(clusters, mod: Modification) -> np.ndarray:
     """A copy of ``clusters`` (K, P, 3) with the modified clusters replaced: one cluster by its modified version,
     a list of them by their union modified as one body and split back into its clusters."""
     arr = as_clusters(clusters)
+    return with_region(arr, mod, mod.apply_to_cloud(mod.region(arr)))
+
+
+def with_region(clusters, mod: Modification, region) -> np.ndarray:
+    """A copy of ``clusters`` (K, P, 3) with ``mod``'s clusters replaced by ``region`` (len(mod.indices) * P, 3),
+    split back in index order (P points each): the inverse of ``Modification.region``."""
+    arr = as_clusters(clusters)
     mod.validate(len(arr))
     out = np.array(arr, copy=True)
-    idx = mod.indices
-    if len(idx) == 1:
-        out[idx[0]] = mod.apply_to_cloud(arr[idx[0]])
-        return out
-    body = mod.apply_to_cloud(mod.region(arr))
     p = arr.shape[1]
-    for n, c in enumerate(idx):
-        out[c] = body[n * p:(n + 1) * p]
+    for n, c in enumerate(mod.indices):
+        out[c] = region[n * p:(n + 1) * p]
     return out
 
 

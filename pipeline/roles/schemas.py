@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pipeline.geometry.modify import VOLUME_FORMS
 from pipeline.world.base import GRID_CELLS
 
 SUBGOAL_FUNCTIONS = ("lengthen", "shorten", "flatten", "thin")  # the sub-goal functions a modification names
@@ -43,7 +44,7 @@ MODIFICATION = {
         "function": {"type": "string", "enum": list(SUBGOAL_FUNCTIONS)},
         "direction": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3},
         "weight": {"type": "number", "minimum": 0, "maximum": 1},
-        "volume": {"type": "string", "enum": ["kept", "paper"]},
+        "volume": {"type": "string", "enum": list(VOLUME_FORMS)},
     },
     "required": ["cluster", "function", "direction", "weight"],
 }

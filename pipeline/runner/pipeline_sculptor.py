@@ -137,7 +137,7 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
     from dataclasses import replace
 
     from pipeline.geometry.distances import chamfer
-    from pipeline.geometry.modify import apply_modification
+    from pipeline.geometry.modify import apply_modification, with_region
     from pipeline.subgoal import generate_subgoal
     from pipeline.subgoal.generator import SubgoalConfig
     from pipeline.roles.forms import PromptDoesNotFit
@@ -400,24 +400,17 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
             pursuit.clear()
             return None
         idx = tuple(cluster_now(per, c) for c in pursuit["mod"].indices)
-        mod = replace(pursuit["mod"], cluster=idx[0] if len(idx) == 1 and not isinstance(pursuit["mod"].cluster, tuple)
-                      else idx)
-        d = float(chamfer(mod.region(clusters), pursuit["goal_region"])) if len(set(idx)) == len(idx) else math.inf
+        mod = replace(pursuit["mod"], cluster=idx if isinstance(pursuit["mod"].cluster, tuple) else idx[0])
+        merged = len(set(idx)) < len(idx)  # the region's clusters were re-perceived as fewer: it is not the region
+        d = math.inf if merged else float(chamfer(mod.region(clusters), pursuit["goal_region"]))
         planned = pursuit.pop("then", None)
-        if planned is not None and d < math.inf:  # the press the squeeze was chosen with (judged together)
-            made = pursuit["made"] + 1
-            details = {"cluster": mod.to_dict()["cluster"], "modification": mod.to_dict(),
-                       "subgoal": pursuit["subgoal"],
-                       "subgoal_pursuit": {"action": made, "of": int(cfg.subgoal_actions),
-                                           "asked_at": pursuit["asked_at"]},
-                       "cd_to_subgoal_before": d, "rejected": [],
-                       "chosen_by": "press after the squeeze before it, judged with it "
-                                    "(pipeline.subgoal.press_rule.press_after_squeeze)",
-                       "planned": "the press the effect model judged together with the squeeze before it"}
-            pursuit.update(mod=mod, made=made, before=d, obs=obs)
-            return Decision("act", Press(**planned), details, goal_cluster=pursuit["goal_region"])
+        if planned is not None and not merged:  # the press the squeeze was chosen with (judged together)
+            info = {"chosen_by": "press after the squeeze before it, judged with it "
+                                 "(pipeline.subgoal.press_rule.press_after_squeeze)",
+                    "planned": "the press the effect model judged together with the squeeze before it"}
+            return next_action(mod, d, obs, Press(**planned), info)
         if d >= pursuit["before"]:  # an action that left its region no closer is not asked for again at once
-            unavailable.append(mod.to_dict() if len(set(idx)) == len(idx) else pursuit["mod"].to_dict())
+            unavailable.append(pursuit["mod"].to_dict() if merged else mod.to_dict())
             writer.event("modification_ineffective", iteration=it, modification=unavailable[-1],
                          reason="its action left the cluster no closer to the sub-goal")
             pursuit.clear()
@@ -427,14 +420,11 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                 or mod.volume == "paper"):
             pursuit.clear()
             return None
-        goal = np.array(clusters, dtype=np.float64, copy=True)
-        p = goal.shape[1]
-        for n, c in enumerate(idx):
-            goal[c] = pursuit["goal_region"][n * p:(n + 1) * p]
+        as_floats = np.asarray(clusters, np.float64)
+        goal = with_region(as_floats, mod, pursuit["goal_region"])
         model_goal = None
-        if pursuit.get("model_goal_region") is not None:
-            model_goal = np.array(clusters, dtype=np.float64, copy=True)
-            model_goal[idx[0]] = pursuit["model_goal_region"]
+        if pursuit.get("model_goal_region") is not None:  # a single cluster's, in the models' trained form
+            model_goal = with_region(as_floats, mod, pursuit["model_goal_region"])
         action, info = action_for(mod, clusters, it, goal, model_goal,
                                   pairs=can_pair(mod, it, pursuit["made"] + 1))
         if action is None:
@@ -442,6 +432,11 @@ def sculpt_pipeline(cfg: TrialConfig, writer: TrialWriter, timings: Timings, on_
                          reason=info.get("reason"))
             pursuit.clear()
             return None
+        return next_action(mod, d, obs, action, info)
+
+    def next_action(mod, d: float, obs, action, info: dict) -> Decision:
+        """The pursuit's next action toward its sub-goal (``d``: the region's distance to it now), recorded as
+        the next of its K; a squeeze judged with a press leaves that press as the pursuit's next."""
         made = pursuit["made"] + 1
         details = {"cluster": mod.to_dict()["cluster"], "modification": mod.to_dict(), "subgoal": pursuit["subgoal"],
                    "subgoal_pursuit": {"action": made, "of": int(cfg.subgoal_actions), "asked_at": pursuit["asked_at"]},

@@ -102,7 +102,7 @@ class EffectModel:
         self.n = int(n_particles)
         self.seed = int(seed)
         self.world = SimWorld(config, seed=seed)
-        self.spacing = float(config.particle_volume) ** (1.0 / 3.0)
+        self.spacing = config.particle_spacing
         self._snap = None
         self._surface = None
         self.filled_share: float | None = None

@@ -99,6 +99,11 @@ class WorldConfig:
         """Rest volume of one particle, m^3 (a 1.5 cm ball shared by ``particles_per_ball``)."""
         return (4.0 / 3.0) * math.pi * 0.0075 ** 3 / self.particles_per_ball
 
+    @property
+    def particle_spacing(self) -> float:
+        """The rest spacing of the particles, m: the edge of the cube of one particle's volume."""
+        return float(self.particle_volume) ** (1.0 / 3.0)
+
     def validate(self, source: str = "world config") -> "WorldConfig":
         """Raise InputError naming the field when a value cannot run (bad mapping, unstable step, ...)."""
         m = self.material
