@@ -159,3 +159,30 @@ def test_the_papers_forms_are_one_action_each(script_subgoals, tmp_path):
     assert [s.action["subgoal_pursuit"]["action"] for s in steps] == [1, 1]
     assert [s.action["modification"]["volume"] for s in steps] == ["paper", "paper"]
     assert len(made[-1].requests) == 2
+
+
+def test_own_presses_act_where_the_reasoner_says_done_and_only_when_asked(script_subgoals, tmp_path):
+    """With ``own_presses`` the pipeline tries a flatten of the clusters standing highest where the reasoner says
+    done, and makes the first the effect model predicts closer; off (the default) the reasoner's done ends it."""
+    done = json.dumps({"done": True, "modifications": [], "reason": "scripted: done"})
+    script_subgoals(done)
+    off = run_trial(_cfg(effect_model=True, max_refine_steps=1), tmp_path / "off")
+    assert off["status"] == "done"
+    assert [s.action.get("phase") for s in TrialReader(tmp_path / "off").steps()].count("refinement") == 0
+    script_subgoals(done)
+    on = run_trial(_cfg(effect_model=True, max_refine_steps=1, own_presses=2), tmp_path / "on")
+    assert on["status"] == "done"
+    (step,) = [s.action for s in TrialReader(tmp_path / "on").steps() if s.action.get("phase") == "refinement"]
+    assert step["kind"] == "press" and step["subgoal"]["own"].startswith("the pipeline's own press (scripted: done)")
+    assert step["modification"]["function"] == "flatten" and step["modification"]["volume"] == "kept"
+    assert isinstance(step["effect_model"], list)  # judged by the effect model
+
+
+@pytest.mark.parametrize("override, field", [("own_presses=-1", "own_presses"), ("oracle_beam=-1", "oracle_beam"),
+                                             ("oracle_surface_weight=11", "oracle_surface_weight")])
+def test_bad_refinement_options_exit_2_with_one_line(tmp_path, capsys, override, field):
+    out = tmp_path / "t"
+    rc = main(["run", "--prompt", "line", "--preset", "ci", "--out", str(out), "--set", override])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and field in err and len(err.splitlines()) == 1
+    assert not out.exists()
