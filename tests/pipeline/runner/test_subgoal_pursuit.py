@@ -123,7 +123,9 @@ def test_refused_modifications_are_logged_and_the_trial_goes_on(script_subgoals,
 
 
 @pytest.mark.parametrize("override, field", [("subgoal_actions=0", "subgoal_actions"),
-                                             ("subgoal_volume=lots", "subgoal_volume")])
+                                             ("subgoal_volume=lots", "subgoal_volume"),
+                                             ("own_presses=-1", "own_presses"), ("oracle_beam=-1", "oracle_beam"),
+                                             ("oracle_surface_weight=11", "oracle_surface_weight")])
 def test_bad_subgoal_settings_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, override, field):
     out = tmp_path / "t"
     rc = main(["run", "--prompt", "line", "--preset", "ci", "--out", str(out), "--set", override])
@@ -176,13 +178,3 @@ def test_own_presses_act_where_the_reasoner_says_done_and_only_when_asked(script
     assert step["kind"] == "press" and step["subgoal"]["own"].startswith("the pipeline's own press (scripted: done)")
     assert step["modification"]["function"] == "flatten" and step["modification"]["volume"] == "kept"
     assert isinstance(step["effect_model"], list)  # judged by the effect model
-
-
-@pytest.mark.parametrize("override, field", [("own_presses=-1", "own_presses"), ("oracle_beam=-1", "oracle_beam"),
-                                             ("oracle_surface_weight=11", "oracle_surface_weight")])
-def test_bad_refinement_options_exit_2_with_one_line(tmp_path, capsys, override, field):
-    out = tmp_path / "t"
-    rc = main(["run", "--prompt", "line", "--preset", "ci", "--out", str(out), "--set", override])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and field in err and len(err.splitlines()) == 1
-    assert not out.exists()
